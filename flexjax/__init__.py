@@ -1,0 +1,27 @@
+"""flexjax: differentiable, vectorised simulation of fractional-order sliding-mode
+impedance control of a single-link flexible arm (the closed loop of Fig. 3)."""
+
+from ._config import SURFACES as SURFACES
+from ._config import Config as Config
+from ._fractional import GrunwaldLetnikov as GrunwaldLetnikov
+from ._fractional import gl_derivative as gl_derivative
+from ._fractional import gl_weights as gl_weights
+from ._metrics import DIVERGED as DIVERGED
+from ._metrics import OK as OK
+from ._metrics import SATURATED as SATURATED
+from ._metrics import Metrics as Metrics
+from ._metrics import status_name as status_name
+from ._params import Environment as Environment
+from ._params import Gains as Gains
+from ._params import Impedance as Impedance
+from ._params import Params as Params
+from ._params import Plant as Plant
+from ._params import check_lyapunov as check_lyapunov
+from ._params import preset as preset
+from ._plant import PlantState as PlantState
+from ._simulate import Result as Result
+from ._simulate import Series as Series
+from ._simulate import simulate as simulate
+from ._trajectory import desired_trajectory as desired_trajectory
+
+__version__ = "0.1.0"

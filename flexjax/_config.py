@@ -1,0 +1,131 @@
+"""Static configuration of a simulation: what is compiled, not what is differentiated."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+SURFACES = ("pd", "pid", "pd_mu", "pi_lambda_d_mu")
+FRACTIONAL_METHODS = ("gl",)
+ANGLE_CHOICES = ("load", "tip")
+DTYPES = ("float64", "float32")
+
+
+def _fail(field: str, value, allowed: str) -> None:
+    raise ValueError(f"Config.{field} = {value!r} is not allowed; allowed: {allowed}")
+
+
+@dataclasses.dataclass(frozen=True)
+class Config:
+    """Static choices of a run (hashable; changing one recompiles).
+
+    Attributes:
+        surface: sliding surface, "pd" (A.4), "pid" (A.1), "pd_mu" (A.7) or
+            "pi_lambda_d_mu" (27).
+        observer: disturbance observer (38)-(40) on; off is the conventional SMC of 6.5.
+        dt: step T in s (RK4 step of the plant, controller sample time).
+        horizon: t_f in s; must be a whole number of steps.
+        history_length: GL history length N_h in samples; None is full memory
+            (n_steps + 1 samples).
+        fractional: fractional-operator method, "gl" (Grunwald-Letnikov).
+        dtype: "float64" (needs jax_enable_x64) or "float32".
+        impedance_angle: angle of the hypothetical contact angle (19): "load" (SPEC) or "tip".
+        surface_angle: angle of the sliding surface: "load" (SPEC, (26)-(28)) or "tip" (A.1).
+        stick_threshold: |n theta_l'| below which the motor is stopped for (5), rad/s.
+        t_c, t_p, t_steady: metric windows of section 5 (s) and the steady-force window.
+        divergence_angle: |theta_l| or |theta_t| above this (rad) marks a scenario diverged.
+        friction_width: 0 is the exact stick-slip friction (5); > 0 (rad/s, motor side)
+            uses Gamma_c tanh(n theta_l' / width) (for gradient studies; keep it well above
+            ~0.1 rad/s at T = 1 ms, or the friction becomes too stiff for RK4).
+        contact_width: 0 is the exact wall switch of (10); > 0 (rad) a smooth gate.
+        detection_width: 0 is the exact contact test F_e hat > threshold; > 0 (N) a logistic gate.
+        smooth_sat: use tanh(sigma/phi) instead of sat() (35).
+    """
+
+    surface: str = "pd_mu"
+    observer: bool = True
+    dt: float = 1e-3
+    horizon: float = 10.0
+    history_length: int | None = None
+    fractional: str = "gl"
+    dtype: str = "float64"
+    impedance_angle: str = "load"
+    surface_angle: str = "load"
+    stick_threshold: float = 1e-6
+    t_c: float = 3.0
+    t_p: float = 4.5
+    t_steady: float = 8.0
+    divergence_angle: float = 10.0
+    friction_width: float = 0.0
+    contact_width: float = 0.0
+    detection_width: float = 0.0
+    smooth_sat: bool = False
+
+    def __post_init__(self):
+        if self.surface not in SURFACES:
+            _fail("surface", self.surface, f"one of {list(SURFACES)}")
+        if self.fractional not in FRACTIONAL_METHODS:
+            _fail("fractional", self.fractional, f"one of {list(FRACTIONAL_METHODS)}")
+        if not isinstance(self.observer, bool):
+            _fail("observer", self.observer, "True or False")
+        for name in ("impedance_angle", "surface_angle"):
+            if getattr(self, name) not in ANGLE_CHOICES:
+                _fail(name, getattr(self, name), f"one of {list(ANGLE_CHOICES)}")
+        if not isinstance(self.smooth_sat, bool):
+            _fail("smooth_sat", self.smooth_sat, "True or False")
+        for name in ("friction_width", "contact_width", "detection_width"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)):
+                _fail(name, value, "a finite number >= 0 (0: exact switch)")
+            if not (math.isfinite(value) and value >= 0):
+                _fail(name, value, "a finite number >= 0 (0: exact switch)")
+        if self.dtype not in DTYPES:
+            _fail("dtype", self.dtype, f"one of {list(DTYPES)}")
+        for name in ("dt", "horizon", "stick_threshold", "divergence_angle"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)):
+                _fail(name, value, "a positive finite number")
+            if not (math.isfinite(value) and value > 0):
+                _fail(name, value, "a positive finite number")
+        steps = self.horizon / self.dt
+        if abs(steps - round(steps)) > 1e-9 * max(1.0, steps):
+            _fail("dt", self.dt, f"a step that divides horizon = {self.horizon!r} s exactly")
+        if round(steps) < 1:
+            _fail("horizon", self.horizon, f"at least one step of dt = {self.dt!r} s")
+        n_samples = round(steps) + 1
+        hist = self.history_length
+        if hist is not None:
+            if isinstance(hist, bool) or not isinstance(hist, int):
+                _fail("history_length", hist, f"None or an integer in [1, {n_samples}]")
+            if not 1 <= hist <= n_samples:
+                _fail("history_length", hist, f"None or an integer in [1, {n_samples}] samples")
+        for name in ("t_c", "t_p", "t_steady"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)):
+                _fail(name, value, f"a time in [0, {self.horizon}] s")
+            if not (math.isfinite(value) and 0 <= value <= self.horizon):
+                _fail(name, value, f"a time in [0, {self.horizon}] s")
+
+    @property
+    def n_steps(self) -> int:
+        """Number of plant steps; the run has ``n_steps + 1`` samples ``t_k = k dt``."""
+        return round(self.horizon / self.dt)
+
+    @property
+    def n_samples(self) -> int:
+        return self.n_steps + 1
+
+    @property
+    def n_history(self) -> int:
+        """Effective GL history length in samples."""
+        return self.n_samples if self.history_length is None else self.history_length
+
+    def replace(self, **changes) -> Config:
+        """A copy with some fields changed (validated)."""
+        unknown = set(changes) - {f.name for f in dataclasses.fields(self)}
+        if unknown:
+            raise ValueError(
+                f"Config has no field(s) {sorted(unknown)}; allowed: "
+                f"{[f.name for f in dataclasses.fields(self)]}"
+            )
+        return dataclasses.replace(self, **changes)

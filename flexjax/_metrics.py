@@ -1,0 +1,91 @@
+"""Performance criteria of section 5 (eqs. (49), (50)) and run diagnostics.
+
+Accumulated sample by sample inside the scan, so no time series has to be kept.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax.numpy as jnp
+
+OK, SATURATED, DIVERGED = 0, 1, 2
+STATUS_NAMES = {OK: "ok", SATURATED: "saturated", DIVERGED: "diverged"}
+
+
+def status_name(code) -> str:
+    """'ok', 'saturated' or 'diverged' for a status code."""
+    return STATUS_NAMES[int(code)]
+
+
+class MetricSums(NamedTuple):
+    """Running sums of the section-5 criteria."""
+
+    position_sq: jnp.ndarray  # sum (theta_d - theta_t)^2 in deg^2, t_k <= t_c
+    force_sq: jnp.ndarray  # sum (F_d - F_e)^2, t_k >= t_p
+    voltage_sq: jnp.ndarray  # sum u^2
+    steady_force: jnp.ndarray  # sum F_e, t_k >= t_steady
+    first_contact: jnp.ndarray  # first sample index in contact mode, -1 if none
+    u_max: jnp.ndarray  # max |u|
+    n_saturated: jnp.ndarray  # samples with |u| > V_sat
+
+
+class Metrics(NamedTuple):
+    """Section-5 metrics and diagnostics of one run (or a batch, leading axis)."""
+
+    e_p_deg: jnp.ndarray  # sqrt(sum_{t<=t_c} (theta_d - theta_t)^2 T / t_f), deg
+    e_f_N: jnp.ndarray  # sqrt(sum_{t>=t_p} (F_d - F_e)^2 T / t_f), N
+    rmse: jnp.ndarray  # e_p + e_f (49), deg + N as in the paper
+    rmsv_V: jnp.ndarray  # sqrt(sum u^2 T / t_f) (50), V
+    t_contact_s: jnp.ndarray  # first contact-detection time, s (NaN: never)
+    f_steady_N: jnp.ndarray  # mean true F_e over t >= t_steady, N
+    u_max_V: jnp.ndarray  # max |u|, V
+    n_saturated: jnp.ndarray  # number of samples with |u| > V_sat
+    status: jnp.ndarray  # 0 ok, 1 saturated, 2 diverged
+
+
+def init_sums(dtype) -> MetricSums:
+    zero = jnp.zeros((), dtype)
+    return MetricSums(
+        zero, zero, zero, zero, jnp.array(-1, jnp.int32), zero, jnp.array(0, jnp.int32)
+    )
+
+
+def accumulate(
+    sums: MetricSums, k, windows, position_error_deg, force_error, u, force, contact, v_sat
+) -> MetricSums:
+    """Add sample k; ``windows`` = (last index of e_p, first of e_f, first of steady)."""
+    k_c, k_p, k_s = windows
+    zero = jnp.zeros_like(u)
+    in_contact = contact > 0.5
+    return MetricSums(
+        sums.position_sq + jnp.where(k <= k_c, position_error_deg**2, zero),
+        sums.force_sq + jnp.where(k >= k_p, force_error**2, zero),
+        sums.voltage_sq + u**2,
+        sums.steady_force + jnp.where(k >= k_s, force, zero),
+        jnp.where((sums.first_contact < 0) & in_contact, k.astype(jnp.int32), sums.first_contact),
+        jnp.maximum(sums.u_max, jnp.abs(u)),
+        sums.n_saturated + (jnp.abs(u) > v_sat).astype(jnp.int32),
+    )
+
+
+def finalize(sums: MetricSums, dt, horizon, n_steady, diverged) -> Metrics:
+    """Metrics from the running sums."""
+    scale = dt / horizon
+    e_p = jnp.sqrt(sums.position_sq * scale)
+    e_f = jnp.sqrt(sums.force_sq * scale)
+    t_contact = jnp.where(sums.first_contact >= 0, sums.first_contact * dt, jnp.nan).astype(
+        e_p.dtype
+    )
+    status = jnp.where(diverged, DIVERGED, jnp.where(sums.n_saturated > 0, SATURATED, OK))
+    return Metrics(
+        e_p,
+        e_f,
+        e_p + e_f,
+        jnp.sqrt(sums.voltage_sq * scale),
+        t_contact,
+        sums.steady_force / n_steady,
+        sums.u_max,
+        sums.n_saturated,
+        status.astype(jnp.int32),
+    )

@@ -1,0 +1,125 @@
+"""Block I: DC motor + gear, flexible link, environment, amplifier; eqs. (4)-(10).
+
+State ``PlantState`` (rad, rad/s); ``plant_rhs`` gives its time derivative at a held
+voltage; ``rk4_step`` advances it by one step T.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax.numpy as jnp
+
+from ._params import Environment, Plant
+
+
+class PlantState(NamedTuple):
+    """theta_l: load angle (motor after gear); theta_t: tip angle; *_rate: their rates."""
+
+    theta_l: jnp.ndarray
+    theta_l_rate: jnp.ndarray
+    theta_t: jnp.ndarray
+    theta_t_rate: jnp.ndarray
+
+
+def link_damping(plant: Plant):
+    """c_d = 2 xi l sqrt(m K1), the damping coefficient of (6)."""
+    return 2.0 * plant.xi * plant.l * jnp.sqrt(plant.m * plant.K1)
+
+
+def coupling_torque(plant: Plant, deflection):
+    """Gamma_l = K1 delta + K3 delta^3, eq. (7), with delta = theta_l - theta_t."""
+    return plant.K1 * deflection + plant.K3 * deflection**3
+
+
+def coulomb_torque(plant: Plant, motor_rate, voltage, stick_threshold, width=0.0):
+    """Motor-side Coulomb friction, eq. (5).
+
+    Moving (|n theta_l'| >= threshold): Gamma_c sign(n theta_l'); stopped:
+    sign(V) min(K|V|, Gamma_c). ``width > 0`` replaces both by Gamma_c tanh(rate / width).
+    """
+    if width > 0.0:
+        return plant.gamma_c * jnp.tanh(motor_rate / width)
+    moving = jnp.abs(motor_rate) >= stick_threshold
+    stuck = jnp.sign(voltage) * jnp.minimum(plant.K * jnp.abs(voltage), plant.gamma_c)
+    return jnp.where(moving, plant.gamma_c * jnp.sign(motor_rate), stuck)
+
+
+def contact_force(plant: Plant, env: Environment, theta_t, theta_t_rate, width=0.0):
+    """F_e = k_e l (theta_t - theta_c) + v_e l theta_t', eq. (10), while theta_t >= theta_c.
+
+    ``width > 0`` (rad) replaces the contact switch by a smooth gate of that width.
+    """
+    force = env.k_e * plant.l * (theta_t - env.theta_c) + env.v_e * plant.l * theta_t_rate
+    if width > 0.0:
+        return force * 0.5 * (1.0 + jnp.tanh((theta_t - env.theta_c) / width))
+    return jnp.where(theta_t >= env.theta_c, force, 0.0)
+
+
+def plant_rhs(
+    plant: Plant,
+    env: Environment,
+    state: PlantState,
+    voltage,
+    stick_threshold,
+    friction_width=0.0,
+    contact_width=0.0,
+):
+    """Time derivative of the plant state at held voltage V, eqs. (4), (6) (SPEC reading).
+
+    J n^2 theta_l'' = K n V - v n^2 theta_l' - n Gamma_coul - Gamma_l;
+    m l^2 theta_t'' = Gamma_l - c_d cos(alpha delta) theta_t' - m g l cos theta_t - F_e l.
+    """
+    deflection = state.theta_l - state.theta_t
+    torque = coupling_torque(plant, deflection)
+    motor_rate = plant.n * state.theta_l_rate
+    friction = coulomb_torque(plant, motor_rate, voltage, stick_threshold, friction_width)
+    load_accel = (
+        plant.K * plant.n * voltage
+        - plant.v * plant.n**2 * state.theta_l_rate
+        - plant.n * friction
+        - torque
+    ) / (plant.J * plant.n**2)
+    force = contact_force(plant, env, state.theta_t, state.theta_t_rate, contact_width)
+    tip_accel = (
+        torque
+        - link_damping(plant) * jnp.cos(plant.alpha * deflection) * state.theta_t_rate
+        - plant.m * plant.g * plant.l * jnp.cos(state.theta_t)
+        - force * plant.l
+    ) / (plant.m * plant.l**2)
+    return PlantState(state.theta_l_rate, load_accel, state.theta_t_rate, tip_accel)
+
+
+def rk4_step(
+    plant: Plant,
+    env: Environment,
+    state: PlantState,
+    voltage,
+    dt,
+    stick_threshold,
+    friction_width=0.0,
+    contact_width=0.0,
+) -> PlantState:
+    """One classical RK4 step of length dt with V held over the step."""
+
+    def f(x):
+        return plant_rhs(plant, env, x, voltage, stick_threshold, friction_width, contact_width)
+
+    def add(x, k, h):
+        return PlantState(*(xi + h * ki for xi, ki in zip(x, k)))
+
+    k1 = f(state)
+    k2 = f(add(state, k1, 0.5 * dt))
+    k3 = f(add(state, k2, 0.5 * dt))
+    k4 = f(add(state, k3, dt))
+    return PlantState(
+        *(
+            x + dt / 6.0 * (a + 2.0 * b + 2.0 * c + d)
+            for x, a, b, c, d in zip(state, k1, k2, k3, k4)
+        )
+    )
+
+
+def amplifier(plant: Plant, u):
+    """V = clip(u, -V_sat, V_sat)."""
+    return jnp.clip(u, -plant.v_sat, plant.v_sat)

@@ -1,0 +1,129 @@
+"""Frozen dataclasses registered as JAX pytrees, with range validation at construction.
+
+Every field declared with :func:`bounded` is an array leaf (what can be batched and
+differentiated); validation runs in ``__init__`` only, never when JAX rebuilds the
+pytree inside a transformation.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Any
+
+import jax
+import numpy as np
+
+
+def bounded(
+    default: float,
+    *,
+    low: float = -math.inf,
+    high: float = math.inf,
+    low_open: bool = False,
+    high_open: bool = False,
+    unit: str = "",
+    doc: str = "",
+) -> Any:
+    """A float field with an allowed range, checked when the dataclass is constructed."""
+    meta = dict(low=low, high=high, low_open=low_open, high_open=high_open, unit=unit, doc=doc)
+    return dataclasses.field(default=default, metadata=meta)
+
+
+def describe_range(meta: dict) -> str:
+    """Human-readable interval, e.g. ``(0, inf)`` or ``[0.5, 1]``."""
+    left = "(" if meta["low_open"] else "["
+    right = ")" if meta["high_open"] else "]"
+    return f"{left}{meta['low']:g}, {meta['high']:g}{right}"
+
+
+def _is_concrete(value: Any) -> bool:
+    return not isinstance(value, jax.core.Tracer)
+
+
+def check_field(owner: str, name: str, value: Any, meta: dict) -> None:
+    """Raise ``ValueError`` naming ``owner.name``, its value and the allowed range."""
+    if not _is_concrete(value):
+        return
+    if isinstance(value, (str, bytes)) or value is None or isinstance(value, bool):
+        raise ValueError(
+            f"{owner}.{name} = {value!r} is not a number; allowed: a real number in "
+            f"{describe_range(meta)}{' ' + meta['unit'] if meta['unit'] else ''}"
+        )
+    try:
+        arr = np.asarray(value)
+    except Exception as exc:  # pragma: no cover - exotic inputs
+        raise ValueError(f"{owner}.{name} = {value!r} cannot be read as a number") from exc
+    if arr.dtype.kind not in "fiu":
+        raise ValueError(
+            f"{owner}.{name} = {value!r} has dtype {arr.dtype}; allowed: a real float or int "
+            f"in {describe_range(meta)}"
+        )
+    if arr.ndim > 1:
+        raise ValueError(
+            f"{owner}.{name} has shape {arr.shape}; allowed: a scalar or a 1-D batch of values"
+        )
+    arr = arr.astype(np.float64)
+    unit = f" {meta['unit']}" if meta["unit"] else ""
+    bad = ~np.isfinite(arr)
+    low, high = meta["low"], meta["high"]
+    bad |= (arr <= low) if meta["low_open"] else (arr < low)
+    bad |= (arr >= high) if meta["high_open"] else (arr > high)
+    if np.any(bad):
+        shown = arr[bad].ravel()[0] if arr.ndim else float(arr)
+        where = "" if arr.ndim == 0 else f" (element {int(np.argmax(bad))} of the batch)"
+        raise ValueError(
+            f"{owner}.{name} = {shown!r}{unit}{where} is out of range; allowed: a finite value "
+            f"in {describe_range(meta)}{unit}"
+        )
+
+
+def pytree_dataclass(cls: type) -> type:
+    """Make ``cls`` a frozen dataclass, a pytree of its fields, validated on construction."""
+    cls = dataclasses.dataclass(frozen=True, eq=False)(cls)
+    names = tuple(f.name for f in dataclasses.fields(cls))
+    user_post_init = getattr(cls, "__check__", None)
+
+    def __post_init__(self):
+        for f in dataclasses.fields(self):
+            if "low" in f.metadata:
+                check_field(cls.__name__, f.name, getattr(self, f.name), f.metadata)
+        if user_post_init is not None:
+            user_post_init(self)
+
+    cls.__post_init__ = __post_init__
+
+    def flatten(obj):
+        return tuple(getattr(obj, n) for n in names), None
+
+    def unflatten(_, children):
+        obj = object.__new__(cls)
+        for n, c in zip(names, children):
+            object.__setattr__(obj, n, c)
+        return obj
+
+    def replace(self, **changes):
+        """A copy with some fields changed (validated like a new instance)."""
+        unknown = set(changes) - set(names)
+        if unknown:
+            raise ValueError(
+                f"{cls.__name__} has no field(s) {sorted(unknown)}; allowed: {list(names)}"
+            )
+        return dataclasses.replace(self, **changes)
+
+    def __repr__(self):
+        def fmt(v):
+            if isinstance(v, float):
+                return f"{v:g}"
+            if isinstance(v, (np.ndarray, jax.Array)) and getattr(v, "ndim", 0) > 0:
+                return f"array{tuple(v.shape)}"
+            return repr(v)
+
+        body = ", ".join(f"{n}={fmt(getattr(self, n))}" for n in names)
+        return f"{cls.__name__}({body})"
+
+    cls.replace = replace
+    cls.__repr__ = __repr__
+    cls.field_names = names
+    jax.tree_util.register_pytree_node(cls, flatten, unflatten)
+    return cls

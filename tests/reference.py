@@ -1,0 +1,446 @@
+"""Independent NumPy float64 reference simulator for the flexible-arm impedance controller.
+
+This module is written from the model specification (``docs/model.md``: the SPEC reading
+and the discretisation contract that pins down the choices SPEC leaves open)
+**independently of the ``flexjax`` package**: it does not import or copy anything from
+``flexjax``.  It exists so that the JAX implementation can be
+checked against a second, deliberately plain implementation: one Python loop over the samples,
+scalar float64 arithmetic, classical RK4 for the plant, and NumPy dot products for the
+Grünwald–Letnikov sums.
+
+Conventions (SI units, angles in rad inside the model):
+
+* Samples ``k = 0..n_steps`` at ``t_k = k*dt``; every output array has length ``n_steps + 1``.
+* At each sample the controller computes ``u_k`` from the current state; the plant is then
+  advanced by one RK4 step with ``V_k = clip(u_k, -v_sat, v_sat)`` held over the step.
+* Block II (tip / force estimate) uses the true plant right-hand side evaluated at the current
+  state and the *previous* held voltage ``V_{k-1}`` (``V_{-1} = 0``) for the derivatives.
+* The observer state and the impedance filter are advanced after the plant step (forward Euler
+  for the observer, semi-implicit Euler for the impedance filter).
+
+Public functions: :func:`simulate_reference` and :func:`metrics_reference`.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+SURFACES = ("pd", "pid", "pd_mu", "pi_lambda_d_mu")
+
+_DEG = math.pi / 180.0
+
+
+# ---------------------------------------------------------------------------------------------
+# Desired trajectory (51): degrees in the paper, converted to rad here.
+# ---------------------------------------------------------------------------------------------
+def desired_trajectory(t: float) -> tuple[float, float, float]:
+    """Return (θ_d, θ̇_d, θ̈_d) in rad, rad/s, rad/s² for eq. (51) of the paper.
+
+    θ_d(t) [deg] = 5t² on [0,1), 10t − 5 on [1,3), 10(4t − t²/2) − 50 on [3,4), 30 for t ≥ 4,
+    with its exact piecewise first and second derivatives.
+    """
+    if t < 1.0:
+        th, thd, thdd = 5.0 * t * t, 10.0 * t, 10.0
+    elif t < 3.0:
+        th, thd, thdd = 10.0 * t - 5.0, 10.0, 0.0
+    elif t < 4.0:
+        th, thd, thdd = 10.0 * (4.0 * t - 0.5 * t * t) - 50.0, 10.0 * (4.0 - t), -10.0
+    else:
+        th, thd, thdd = 30.0, 0.0, 0.0
+    return th * _DEG, thd * _DEG, thdd * _DEG
+
+
+# ---------------------------------------------------------------------------------------------
+# Block I: true plant
+# ---------------------------------------------------------------------------------------------
+def _sign(x: float) -> float:
+    """Sign with sign(0) = 0 (as numpy.sign)."""
+    if x > 0.0:
+        return 1.0
+    if x < 0.0:
+        return -1.0
+    return 0.0
+
+
+def damping_coefficient(p: dict) -> float:
+    """c_d = 2 ξ l sqrt(m K1) for a parameter dict ``p``."""
+    return 2.0 * p["xi"] * p["l"] * math.sqrt(p["m"] * p["K1"])
+
+
+def environment_force(theta_t: float, dtheta_t: float, plant: dict, env: dict) -> float:
+    """True contact force (10): k_e l (θ_t − θ_c) + v_e l θ̇_t while θ_t ≥ θ_c, else 0."""
+    if theta_t >= env["theta_c"]:
+        l = plant["l"]
+        return env["k_e"] * l * (theta_t - env["theta_c"]) + env["v_e"] * l * dtheta_t
+    return 0.0
+
+
+def plant_rhs(
+    x: tuple[float, float, float, float],
+    V: float,
+    plant: dict,
+    env: dict,
+    stick_threshold: float,
+) -> tuple[float, float, float, float]:
+    """True-plant right-hand side d/dt (θ_l, θ̇_l, θ_t, θ̇_t) with the voltage V held.
+
+    Motor + gear (4) with motor-side Coulomb friction (5), coupling torque (7), tip (6)/(15)
+    and the spring-damper wall (10), all with TRUE plant parameters.
+    """
+    th_l, dth_l, th_t, dth_t = x
+    J, v, n, K = plant["J"], plant["v"], plant["n"], plant["K"]
+    m, l = plant["m"], plant["l"]
+    delta = th_l - th_t
+    gamma_l = plant["K1"] * delta + plant["K3"] * delta**3
+    c_d = damping_coefficient(plant)
+
+    omega_m = n * dth_l
+    if abs(omega_m) >= stick_threshold:
+        gamma_coul = plant["gamma_c"] * _sign(omega_m)
+    else:
+        gamma_coul = _sign(V) * min(K * abs(V), plant["gamma_c"])
+
+    ddth_l = (K * n * V - v * n * n * dth_l - n * gamma_coul - gamma_l) / (J * n * n)
+    f_e = environment_force(th_t, dth_t, plant, env)
+    ddth_t = (
+        gamma_l
+        - c_d * math.cos(plant["alpha"] * delta) * dth_t
+        - m * plant["g"] * l * math.cos(th_t)
+        - f_e * l
+    ) / (m * l * l)
+    return dth_l, ddth_l, dth_t, ddth_t
+
+
+def rk4_step(x, V, dt, plant, env, stick_threshold):
+    """One classical RK4 step of the true plant with V held (friction/contact at every stage)."""
+    k1 = plant_rhs(x, V, plant, env, stick_threshold)
+    x2 = tuple(xi + 0.5 * dt * ki for xi, ki in zip(x, k1))
+    k2 = plant_rhs(x2, V, plant, env, stick_threshold)
+    x3 = tuple(xi + 0.5 * dt * ki for xi, ki in zip(x, k2))
+    k3 = plant_rhs(x3, V, plant, env, stick_threshold)
+    x4 = tuple(xi + dt * ki for xi, ki in zip(x, k3))
+    k4 = plant_rhs(x4, V, plant, env, stick_threshold)
+    return tuple(
+        xi + dt / 6.0 * (a + 2.0 * b + 2.0 * c + d) for xi, a, b, c, d in zip(x, k1, k2, k3, k4)
+    )
+
+
+# ---------------------------------------------------------------------------------------------
+# Grünwald–Letnikov
+# ---------------------------------------------------------------------------------------------
+def gl_weights(alpha: float, n: int) -> np.ndarray:
+    """GL weights w_0 = 1, w_j = w_{j-1} (1 − (α+1)/j), j = 0..n-1."""
+    w = np.empty(n, dtype=np.float64)
+    w[0] = 1.0
+    for j in range(1, n):
+        w[j] = w[j - 1] * (1.0 - (alpha + 1.0) / j)
+    return w
+
+
+class _GL:
+    """D^α on a stored history: dt^(−α) Σ_{j=0}^{min(k, N_h−1)} w_j f_{k−j}."""
+
+    def __init__(self, alpha: float, n_hist: int, dt: float):
+        self.n_hist = n_hist
+        # reversed weights so that the sum is one contiguous dot product:
+        # Σ_j w_j f_{k-j} = dot(w_rev[N_h-m:], f[k-m+1:k+1]), m = min(k+1, N_h)
+        self.w_rev = gl_weights(alpha, n_hist)[::-1].copy()
+        self.scale = dt ** (-alpha)
+
+    def __call__(self, hist: np.ndarray, k: int) -> float:
+        m = min(k + 1, self.n_hist)
+        return self.scale * float(np.dot(self.w_rev[self.n_hist - m :], hist[k - m + 1 : k + 1]))
+
+
+# ---------------------------------------------------------------------------------------------
+# Simulation
+# ---------------------------------------------------------------------------------------------
+def simulate_reference(
+    params: dict,
+    surface: str,
+    observer: bool = True,
+    n_steps: int = 10000,
+    dt: float = 1e-3,
+    history_length: int | None = None,
+    impedance_angle: str = "load",
+    surface_angle: str = "load",
+    stick_threshold: float = 1e-6,
+) -> dict[str, np.ndarray]:
+    """Simulate the closed loop (Blocks I–III + sliding-mode inner loop) sample by sample.
+
+    Written from SPEC.md independently of ``flexjax``.
+
+    Parameters
+    ----------
+    params
+        dict of dicts: ``plant`` (true plant), ``nominal`` (controller's copy), ``environment``,
+        ``impedance``, ``gains`` (keys as in SPEC / the reference contract).
+    surface
+        one of ``"pd"``, ``"pid"``, ``"pd_mu"``, ``"pi_lambda_d_mu"``.
+    observer
+        disturbance observer on (u_n = −δ̂/(b S_d)) or off (conventional SMC, u_n = 0).
+    n_steps, dt
+        number of steps and the sample time; outputs have ``n_steps + 1`` samples.
+    history_length
+        GL history length N_h; ``None`` means full memory (``n_steps + 1``).
+    impedance_angle
+        ``"load"`` (θ_l, θ̇_l) or ``"tip"`` (θ̂_t, θ̂̇_t) in the hypothetical contact angle (19).
+    surface_angle
+        ``"load"`` (e = θ_l − θ_r) or ``"tip"`` (e = θ̂_t − θ_r) in the sliding surface.
+    stick_threshold
+        |n θ̇_l| below which the motor counts as stopped in the Coulomb model (5).
+
+    Returns
+    -------
+    dict of float64 arrays (``contact`` is bool) of length ``n_steps + 1``: t, theta_d,
+    theta_r, theta_l, theta_t, theta_t_hat, F_e, F_e_hat, Gamma_l, u, V, sigma, delta_hat,
+    contact.
+    """
+    if surface not in SURFACES:
+        raise ValueError(f"unknown surface {surface!r}; expected one of {SURFACES}")
+    if impedance_angle not in ("load", "tip"):
+        raise ValueError(f"impedance_angle must be 'load' or 'tip', got {impedance_angle!r}")
+    if surface_angle not in ("load", "tip"):
+        raise ValueError(f"surface_angle must be 'load' or 'tip', got {surface_angle!r}")
+
+    plant = params["plant"]
+    nom = params["nominal"]
+    env = params["environment"]
+    imp = params["impedance"]
+    gains = params["gains"]
+
+    n_samples = n_steps + 1
+    n_hist = n_samples if history_length is None else int(history_length)
+    if n_hist < 1:
+        raise ValueError("history_length must be >= 1")
+
+    # --- nominal model (26) -------------------------------------------------------------------
+    K1_n, m_n, l_n = nom["K1"], nom["m"], nom["l"]
+    alpha_n, g_n = nom["alpha"], nom["g"]
+    c_d_n = damping_coefficient(nom)
+    M_n = nom["J"] * nom["n"] ** 2 + m_n * l_n**2
+    a_n = -m_n * g_n * l_n / M_n
+    b_n = nom["K"] * nom["n"] / M_n
+    c_n = -(nom["v"] * nom["n"] ** 2 + c_d_n) / M_n
+
+    # --- true coupling stiffness (for derivatives of the measured Γ_l) --------------------------
+    K1_p, K3_p = plant["K1"], plant["K3"]
+    v_sat = plant["v_sat"]
+
+    # --- impedance ------------------------------------------------------------------------------
+    F_d = imp["F_d"]
+    kappa = imp["k_e_star"] * l_n
+    ve_over_ke = imp["v_e_star"] / imp["k_e_star"]
+    threshold = imp["threshold"]
+
+    # --- gains ----------------------------------------------------------------------------------
+    S_p, S_i, S_d = gains["S_p"], gains["S_i"], gains["S_d"]
+    mu, lam = gains["mu"], gains["lam"]
+    k_s, k_st = gains["k_s"], gains["k_st"]
+    L_free, L_contact, phi = gains["L_free"], gains["L_contact"], gains["phi"]
+
+    # --- GL operators ---------------------------------------------------------------------------
+    if surface == "pd_mu":
+        D_mu_e = _GL(mu, n_hist, dt)
+        D_1mmu_ed = _GL(1.0 - mu, n_hist, dt)
+    elif surface == "pi_lambda_d_mu":
+        D_mu_e = _GL(mu, n_hist, dt)
+        D_mlam_e = _GL(-lam, n_hist, dt)
+        D_1mmu_ed = _GL(1.0 - mu, n_hist, dt)
+        D_2mlmm_e = _GL(2.0 - lam - mu, n_hist, dt)
+
+    e_hist = np.zeros(n_samples)
+    ed_hist = np.zeros(n_samples)
+
+    # --- outputs --------------------------------------------------------------------------------
+    out = {
+        key: np.zeros(n_samples)
+        for key in (
+            "t",
+            "theta_d",
+            "theta_r",
+            "theta_l",
+            "theta_t",
+            "theta_t_hat",
+            "F_e",
+            "F_e_hat",
+            "Gamma_l",
+            "u",
+            "V",
+            "sigma",
+            "delta_hat",
+        )
+    }
+    out["contact"] = np.zeros(n_samples, dtype=bool)
+
+    # --- states ---------------------------------------------------------------------------------
+    x = (0.0, 0.0, 0.0, 0.0)  # θ_l, θ̇_l, θ_t, θ̇_t
+    d_hat = 0.0
+    E, E_dot = 0.0, 0.0
+    integral = 0.0  # Σ_{j≤k} e_j (times dt when used)
+    V_prev = 0.0
+
+    for k in range(n_samples):
+        t = k * dt
+        th_l, dth_l, th_t, dth_t = x
+
+        # ---- Block II: measurable Γ_l, tip estimate (16) and force estimate (17) ---------------
+        delta = th_l - th_t
+        gamma_l = K1_p * delta + K3_p * delta**3
+        _, ddth_l, _, ddth_t = plant_rhs(x, V_prev, plant, env, stick_threshold)
+        ddelta = dth_l - dth_t
+        dddelta = ddth_l - ddth_t
+        stiff = K1_p + 3.0 * K3_p * delta * delta
+        gamma_l_dot = stiff * ddelta
+        gamma_l_ddot = stiff * dddelta + 6.0 * K3_p * delta * ddelta * ddelta
+
+        th_t_hat = th_l - gamma_l / K1_n
+        dth_t_hat = dth_l - gamma_l_dot / K1_n
+        ddth_t_hat = ddth_l - gamma_l_ddot / K1_n
+        F_e_hat = (
+            gamma_l
+            - m_n * l_n * l_n * ddth_t_hat
+            - c_d_n * math.cos(alpha_n * (th_t_hat - th_l)) * dth_t_hat
+            - m_n * g_n * l_n * math.cos(th_t_hat)
+        ) / l_n
+        contact = F_e_hat > threshold
+        F_m = F_e_hat if contact else 0.0
+
+        # ---- Block III: target impedance ------------------------------------------------------
+        th_d, dth_d, ddth_d = desired_trajectory(t)
+        if impedance_angle == "load":
+            th_c_star = th_l + ve_over_ke * dth_l - F_m / kappa
+        else:
+            th_c_star = th_t_hat + ve_over_ke * dth_t_hat - F_m / kappa
+        inv_kp = (kappa * (th_d - th_c_star) - F_d) / (F_d * kappa)
+        E_ddot = 100.0 * F_m * inv_kp - 20.0 * E_dot - 100.0 * E
+        th_r = th_d - E
+        dth_r = dth_d - E_dot
+        ddth_r = ddth_d - E_ddot
+
+        # ---- inner loop: errors, histories, surface ---------------------------------------------
+        if surface_angle == "load":
+            e = th_l - th_r
+            ed = dth_l - dth_r
+        else:
+            e = th_t_hat - th_r
+            ed = dth_t_hat - dth_r
+        e_hist[k] = e
+        ed_hist[k] = ed
+        integral += e
+
+        if surface == "pd":
+            sigma = S_p * e + S_d * ed
+            P = (S_p / S_d) * ed
+            Q = 0.0
+        elif surface == "pid":
+            sigma = S_p * e + S_i * (dt * integral) + S_d * ed
+            P = (S_p / S_d) * ed
+            Q = (S_i / S_d) * e
+        elif surface == "pd_mu":
+            sigma = S_p * e + S_d * D_mu_e(e_hist, k)
+            P = (S_p / S_d) * D_1mmu_ed(ed_hist, k)
+            Q = 0.0
+        else:  # pi_lambda_d_mu
+            sigma = S_p * e + S_i * D_mlam_e(e_hist, k) + S_d * D_mu_e(e_hist, k)
+            P = (S_p / S_d) * D_1mmu_ed(ed_hist, k)
+            Q = (S_i / S_d) * D_2mlmm_e(e_hist, k)
+
+        z = -F_m * l_n / M_n
+        u_eq = -(1.0 / b_n) * (
+            P + Q + a_n * math.cos(th_l) + c_n * dth_l + z - ddth_r + (k_s / S_d) * sigma
+        )
+
+        L = L_contact if contact else L_free
+        if observer:
+            delta_hat = d_hat + L * sigma
+            u_n = -delta_hat / (b_n * S_d)
+        else:
+            delta_hat = 0.0
+            u_n = 0.0
+        sat = min(max(sigma / phi, -1.0), 1.0)
+        u_s = -k_st * sat / (b_n * S_d)
+        u = u_eq + u_n + u_s
+        V = min(max(u, -v_sat), v_sat)
+
+        # ---- record ------------------------------------------------------------------------
+        out["t"][k] = t
+        out["theta_d"][k] = th_d
+        out["theta_r"][k] = th_r
+        out["theta_l"][k] = th_l
+        out["theta_t"][k] = th_t
+        out["theta_t_hat"][k] = th_t_hat
+        out["F_e"][k] = environment_force(th_t, dth_t, plant, env)
+        out["F_e_hat"][k] = F_e_hat
+        out["Gamma_l"][k] = gamma_l
+        out["u"][k] = u
+        out["V"][k] = V
+        out["sigma"][k] = sigma
+        out["delta_hat"][k] = delta_hat
+        out["contact"][k] = contact
+
+        if k == n_steps:
+            break  # the advance after the last sample is discarded
+
+        # ---- advance: plant (RK4, V held), observer (Euler), impedance (semi-implicit Euler) ----
+        x = rk4_step(x, V, dt, plant, env, stick_threshold)
+        if observer:
+            d_hat = d_hat + dt * (
+                -L * (-k_s * sigma + delta_hat + b_n * S_d * u_n + b_n * S_d * u_s)
+            )
+        E_dot = E_dot + dt * E_ddot
+        E = E + dt * E_dot
+        V_prev = V
+
+    return out
+
+
+# ---------------------------------------------------------------------------------------------
+# Metrics (§5 of the paper)
+# ---------------------------------------------------------------------------------------------
+def metrics_reference(
+    series: dict,
+    F_d: float,
+    dt: float = 1e-3,
+    t_c: float = 3.0,
+    t_p: float = 4.5,
+    t_f: float = 10.0,
+    t_steady: float = 8.0,
+) -> dict[str, float]:
+    """Performance criteria of §5 computed on the output of :func:`simulate_reference`.
+
+    Written from SPEC.md independently of ``flexjax``.  Windows are by integer sample index:
+    e_p over k ≤ round(t_c/dt) (true tip angle, degrees), e_f over k ≥ round(t_p/dt) (true
+    force, N), steady force = mean F_e over k ≥ round(t_steady/dt).  RMSV over all samples.
+    ``n_saturated`` counts |u| > v_sat; since V = clip(u, −v_sat, v_sat) this is exactly the
+    number of samples where |u| > |V| (so v_sat need not be passed in).
+    """
+    theta_d = np.asarray(series["theta_d"], dtype=np.float64)
+    theta_t = np.asarray(series["theta_t"], dtype=np.float64)
+    F_e = np.asarray(series["F_e"], dtype=np.float64)
+    u = np.asarray(series["u"], dtype=np.float64)
+    V = np.asarray(series["V"], dtype=np.float64)
+    contact = np.asarray(series["contact"], dtype=bool)
+
+    k_c = int(round(t_c / dt))
+    k_p = int(round(t_p / dt))
+    k_s = int(round(t_steady / dt))
+
+    err_deg = np.degrees(theta_d[: k_c + 1] - theta_t[: k_c + 1])
+    e_p = math.sqrt(float(np.sum(err_deg**2)) * dt / t_f)
+    e_f = math.sqrt(float(np.sum((F_d - F_e[k_p:]) ** 2)) * dt / t_f)
+    rmsv = math.sqrt(float(np.sum(u**2)) * dt / t_f)
+    idx = np.flatnonzero(contact)
+    t_contact = float(idx[0]) * dt if idx.size else float("nan")
+    return {
+        "e_p_deg": e_p,
+        "e_f_N": e_f,
+        "rmse": e_p + e_f,
+        "rmsv_V": rmsv,
+        "t_contact_s": t_contact,
+        "f_steady_N": float(np.mean(F_e[k_s:])),
+        "u_max_V": float(np.max(np.abs(u))),
+        "n_saturated": float(np.count_nonzero(np.abs(u) > np.abs(V))),
+    }

@@ -1,0 +1,101 @@
+"""The JAX scan against the independent NumPy reference loop (tests/reference.py)."""
+
+import numpy as np
+import pytest
+from helpers import params_to_dict, rel_err, with_gravity
+from reference import metrics_reference, simulate_reference
+
+import flexjax as fj
+
+# Both implementations do the same float64 arithmetic in a different order; FINDINGS and a
+# perturbation study (K * (1 + 1e-14) moves outputs by ~2e-12) put honest agreement near
+# 1e-12, so 1e-9 leaves room only for summation order, not for a modelling difference.
+TOL = 1e-9
+
+SERIES = [
+    "t",
+    "theta_d",
+    "theta_r",
+    "theta_l",
+    "theta_t",
+    "theta_t_hat",
+    "F_e",
+    "F_e_hat",
+    "Gamma_l",
+    "u",
+    "V",
+    "sigma",
+    "delta_hat",
+    "contact",
+]
+METRICS = [
+    "e_p_deg",
+    "e_f_N",
+    "rmse",
+    "rmsv_V",
+    "t_contact_s",
+    "f_steady_N",
+    "u_max_V",
+    "n_saturated",
+]
+
+CASES = [
+    # surface, observer, gravity, history length (None: full memory)
+    *[(s, True, 0.0, None) for s in fj.SURFACES],
+    *[(s, False, 0.0, None) for s in fj.SURFACES],
+    *[(s, True, 9.8, None) for s in fj.SURFACES],
+    ("pd_mu", True, 0.0, 1000),
+    ("pi_lambda_d_mu", True, 0.0, 1000),
+    ("pi_lambda_d_mu", True, 9.8, 250),
+    ("pi_lambda_d_mu", False, 0.0, 1000),
+]
+
+
+@pytest.mark.parametrize("surface,observer,g,history", CASES)
+def test_scan_equals_numpy_reference(surface, observer, g, history):
+    params = with_gravity(fj.preset("paper"), g)
+    config = fj.Config(surface=surface, observer=observer, history_length=history)
+    result = fj.simulate(params, config)
+    ref = simulate_reference(
+        params_to_dict(params), surface, observer=observer, history_length=history
+    )
+    for name in SERIES:
+        got = np.asarray(getattr(result.series, name))
+        assert got.shape == ref[name].shape, name
+        if name == "contact":
+            np.testing.assert_array_equal(got > 0.5, ref[name])
+        elif name == "F_e_hat":
+            # (17) is a difference of terms of size Gamma_l / l that cancel exactly in free
+            # motion (nominal = true plant): its roundoff scales with them, not with F_e_hat
+            # itself (which is ~1e-12 N without contact).
+            scale = max(np.max(np.abs(ref[name])), np.max(np.abs(ref["Gamma_l"])) / 0.98)
+            assert np.max(np.abs(got - ref[name])) <= TOL * scale, name
+        else:
+            assert rel_err(got, ref[name]) <= TOL, (name, rel_err(got, ref[name]))
+    ref_metrics = metrics_reference(ref, F_d=20.0)
+    for name in METRICS:
+        got, want = float(getattr(result.metrics, name)), float(ref_metrics[name])
+        if np.isnan(want):
+            assert np.isnan(got), name
+        else:
+            assert abs(got - want) <= TOL * max(abs(want), 1e-12), (name, got, want)
+
+
+@pytest.mark.parametrize("switch", ["impedance_angle", "surface_angle"])
+def test_switches_equal_reference(switch):
+    params = fj.preset("paper")
+    config = fj.Config(surface="pd_mu", **{switch: "tip"})
+    result = fj.simulate(params, config)
+    ref = simulate_reference(params_to_dict(params), "pd_mu", **{switch: "tip"})
+    # The tip-angle surface is linearly unstable with Table II gains (SPEC): the reference
+    # runs away, while the scan freezes a scenario once |theta| passes divergence_angle.
+    # The two agree up to that sample, and the scan reports the divergence.
+    runaway = np.maximum(np.abs(ref["theta_l"]), np.abs(ref["theta_t"])) >= config.divergence_angle
+    end = int(np.argmax(runaway)) if runaway.any() else len(runaway)
+    if switch == "surface_angle":
+        assert runaway.any() and int(result.metrics.status) == fj.DIVERGED
+    else:
+        assert not runaway.any() and int(result.metrics.status) == fj.OK
+    for name in ("theta_l", "theta_t", "F_e", "u", "sigma"):
+        got, want = np.asarray(getattr(result.series, name))[:end], ref[name][:end]
+        assert rel_err(got, want) <= TOL, name
