@@ -1,6 +1,8 @@
 """flexjax: differentiable, vectorised simulation of fractional-order sliding-mode
 impedance control of a single-link flexible arm (the closed loop of Fig. 3)."""
 
+from ._batch import batch_axes as batch_axes
+from ._batch import simulate_batch as simulate_batch
 from ._config import SURFACES as SURFACES
 from ._config import Config as Config
 from ._fractional import GrunwaldLetnikov as GrunwaldLetnikov
@@ -19,6 +21,11 @@ from ._params import Plant as Plant
 from ._params import check_lyapunov as check_lyapunov
 from ._params import preset as preset
 from ._plant import PlantState as PlantState
+from ._progress import Progress as Progress
+from ._scenarios import Batch as Batch
+from ._scenarios import grid as grid
+from ._scenarios import relative_range as relative_range
+from ._scenarios import sample as sample
 from ._simulate import Result as Result
 from ._simulate import Series as Series
 from ._simulate import simulate as simulate

@@ -32,8 +32,8 @@ def bounded(
 
 def describe_range(meta: dict) -> str:
     """Human-readable interval, e.g. ``(0, inf)`` or ``[0.5, 1]``."""
-    left = "(" if meta["low_open"] else "["
-    right = ")" if meta["high_open"] else "]"
+    left = "(" if meta["low_open"] or meta["low"] == -math.inf else "["
+    right = ")" if meta["high_open"] or meta["high"] == math.inf else "]"
     return f"{left}{meta['low']:g}, {meta['high']:g}{right}"
 
 
@@ -80,8 +80,6 @@ def check_field(owner: str, name: str, value: Any, meta: dict) -> None:
 
 def pytree_dataclass(cls: type) -> type:
     """Make ``cls`` a frozen dataclass, a pytree of its fields, validated on construction."""
-    cls = dataclasses.dataclass(frozen=True, eq=False)(cls)
-    names = tuple(f.name for f in dataclasses.fields(cls))
     user_post_init = getattr(cls, "__check__", None)
 
     def __post_init__(self):
@@ -91,7 +89,9 @@ def pytree_dataclass(cls: type) -> type:
         if user_post_init is not None:
             user_post_init(self)
 
-    cls.__post_init__ = __post_init__
+    cls.__post_init__ = __post_init__  # before dataclass(), which wires it into __init__
+    cls = dataclasses.dataclass(frozen=True, eq=False)(cls)
+    names = tuple(f.name for f in dataclasses.fields(cls))
 
     def flatten(obj):
         return tuple(getattr(obj, n) for n in names), None

@@ -1,0 +1,167 @@
+"""Batches: one ``vmap`` of the closed loop under one compile, in chunks of bounded
+memory, with the batch axis sharded over all local devices."""
+
+from __future__ import annotations
+
+import functools
+import os
+import tempfile
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax.sharding import Mesh, NamedSharding, PartitionSpec
+
+from ._config import Config
+from ._params import Params
+from ._progress import Progress
+from ._scenarios import Batch
+from ._simulate import Result, _run, check_dtype
+
+
+def batch_axes(params: Params):
+    """Per-leaf vmap axes (0 for 1-D leaves, None for scalars) and the batch size.
+
+    Raises ``ValueError`` naming the leaves whose lengths disagree.
+    """
+    leaves, treedef = jax.tree_util.tree_flatten_with_path(params)
+    sizes = {}
+    axes = []
+    for path, leaf in leaves:
+        ndim = np.ndim(leaf)
+        if ndim > 1:
+            raise ValueError(
+                f"Params{jax.tree_util.keystr(path)} has shape {np.shape(leaf)}; "
+                "allowed: a scalar or a 1-D batch"
+            )
+        axes.append(0 if ndim == 1 else None)
+        if ndim == 1:
+            sizes[jax.tree_util.keystr(path)] = np.shape(leaf)[0]
+    if len(set(sizes.values())) > 1:
+        raise ValueError(
+            "batched parameters have different lengths: "
+            + ", ".join(f"Params{k}: {v}" for k, v in sizes.items())
+            + "; allowed: one common batch length"
+        )
+    size = next(iter(sizes.values())) if sizes else 1
+    return jax.tree_util.tree_unflatten(treedef, [a for a in axes]), tuple(axes), size
+
+
+@functools.lru_cache(maxsize=64)
+def _compiled(axes_key, treedef, config: Config, series: bool):
+    axes = jax.tree_util.tree_unflatten(treedef, list(axes_key))
+    return jax.jit(jax.vmap(lambda p: _run(p, config, series), in_axes=(axes,)))
+
+
+def _take(params: Params, axes_key, index: np.ndarray) -> Params:
+    leaves, treedef = jax.tree_util.tree_flatten(params)
+    picked = [np.asarray(leaf)[index] if ax == 0 else leaf for leaf, ax in zip(leaves, axes_key)]
+    return jax.tree_util.tree_unflatten(treedef, picked)
+
+
+def _shard(params: Params, axes_key, devices):
+    if len(devices) == 1:
+        return params
+    mesh = Mesh(np.asarray(devices), ("batch",))
+    batched = NamedSharding(mesh, PartitionSpec("batch"))
+    replicated = NamedSharding(mesh, PartitionSpec())
+    leaves, treedef = jax.tree_util.tree_flatten(params)
+    placed = [
+        jax.device_put(np.asarray(leaf), batched if ax == 0 else replicated)
+        for leaf, ax in zip(leaves, axes_key)
+    ]
+    return jax.tree_util.tree_unflatten(treedef, placed)
+
+
+def _save_chunks(path, chunks):
+    """Write finished chunks atomically (temporary file + rename)."""
+    flat = {}
+    for i, chunk in enumerate(chunks):
+        for j, leaf in enumerate(jax.tree_util.tree_leaves(chunk)):
+            flat[f"c{i}_{j}"] = leaf
+    directory = os.path.dirname(os.path.abspath(path))
+    os.makedirs(directory, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=directory, suffix=".npz.tmp")
+    os.close(fd)
+    with open(tmp, "wb") as f:
+        np.savez(f, n_chunks=len(chunks), **flat)
+    os.replace(tmp, path)
+
+
+def _load_chunks(path, template):
+    leaves, treedef = jax.tree_util.tree_flatten(template)
+    with np.load(path) as data:
+        n = int(data["n_chunks"])
+        return [
+            jax.tree_util.tree_unflatten(treedef, [data[f"c{i}_{j}"] for j in range(len(leaves))])
+            for i in range(n)
+        ]
+
+
+def simulate_batch(
+    batch: Batch | Params,
+    config: Config | None = None,
+    *,
+    series: bool = False,
+    chunk_size: int | None = None,
+    devices=None,
+    progress: bool = False,
+    checkpoint: str | None = None,
+) -> Result:
+    """Simulate a batch of scenarios: one ``vmap`` under one compile.
+
+    Args:
+        batch: a :class:`Batch` (from ``grid``/``sample``) or ``Params`` whose varied leaves
+            are 1-D arrays of one common length.
+        config: static choices, shared by the whole batch.
+        series: also return time series (n_samples x 14 values per scenario).
+        chunk_size: scenarios per compiled call (default: all, at most 1024; 256 with
+            series). Every chunk has the same shape, so there is one compile.
+        devices: devices to shard the batch axis over (default: all local devices).
+        progress: print a progress line per chunk.
+        checkpoint: NPZ path; finished chunks are saved there atomically after each chunk and
+            reloaded on a rerun with the same batch, so an interrupted sweep loses nothing.
+
+    Returns:
+        ``Result`` with a leading batch axis on every leaf (NumPy arrays); the per-scenario
+        ``metrics.status`` says ok / saturated / diverged.
+    """
+    config = Config() if config is None else config
+    params = batch.params if isinstance(batch, Batch) else batch
+    if not isinstance(params, Params):
+        raise ValueError(f"batch = {batch!r} must be a flexjax.Batch or flexjax.Params")
+    check_dtype(config)
+    axes, axes_key, size = batch_axes(params)
+    devices = list(jax.local_devices() if devices is None else devices)
+    if chunk_size is None:
+        chunk_size = min(size, 256 if series else 1024)
+    if isinstance(chunk_size, bool) or not isinstance(chunk_size, int) or chunk_size < 1:
+        raise ValueError(f"chunk_size = {chunk_size!r}; allowed: an integer >= 1")
+    chunk_size = min(chunk_size, size)
+    chunk_size = -(-chunk_size // len(devices)) * len(devices)  # a multiple of the devices
+    treedef = jax.tree_util.tree_structure(params)
+    fn = _compiled(axes_key, treedef, config, series)
+    n_chunks = -(-size // chunk_size)
+
+    chunks = []
+    if checkpoint and os.path.exists(checkpoint):
+        template = jax.eval_shape(fn, _take(params, axes_key, np.zeros(chunk_size, int)))
+        chunks = _load_chunks(checkpoint, template)[:n_chunks]
+    with Progress(n_chunks, "simulate_batch", enabled=progress) as bar:
+        bar.update(len(chunks), "(from checkpoint)" if chunks else "")
+        for c in range(len(chunks), n_chunks):
+            index = np.arange(c * chunk_size, (c + 1) * chunk_size)
+            index = np.minimum(index, size - 1)  # pad the last chunk by repeating a scenario
+            part = _shard(_take(params, axes_key, index), axes_key, devices)
+            out = jax.device_get(fn(part))
+            chunks.append(out)
+            if checkpoint:
+                _save_chunks(checkpoint, chunks)
+            bar.update(1, f"{min((c + 1) * chunk_size, size)}/{size} scenarios")
+    result = jax.tree.map(lambda *xs: np.concatenate(xs, axis=0)[:size], *chunks)
+    return result
+
+
+def stack_results(results) -> Result:
+    """Stack single-scenario results along a new leading axis."""
+    return jax.tree.map(lambda *xs: jnp.stack(xs), *results)
