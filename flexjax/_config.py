@@ -40,6 +40,9 @@ class Config:
         contact_width: 0 is the exact wall switch of (10); > 0 (rad) a smooth gate.
         detection_width: 0 is the exact contact test F_e hat > threshold; > 0 (N) a logistic gate.
         smooth_sat: use tanh(sigma/phi) instead of sat() (35).
+        block_size: samples per block of the scan: GL sums over samples older than the block
+            are one matrix product per block; also the checkpointing unit of reverse mode.
+        remat: checkpoint each block for reverse-mode differentiation (bounded memory).
     """
 
     surface: str = "pd_mu"
@@ -60,6 +63,8 @@ class Config:
     contact_width: float = 0.0
     detection_width: float = 0.0
     smooth_sat: bool = False
+    block_size: int = 100
+    remat: bool = True
 
     def __post_init__(self):
         if self.surface not in SURFACES:
@@ -71,6 +76,12 @@ class Config:
         for name in ("impedance_angle", "surface_angle"):
             if getattr(self, name) not in ANGLE_CHOICES:
                 _fail(name, getattr(self, name), f"one of {list(ANGLE_CHOICES)}")
+        for name in ("smooth_sat", "remat"):
+            if not isinstance(getattr(self, name), bool):
+                _fail(name, getattr(self, name), "True or False")
+        bs = self.block_size
+        if isinstance(bs, bool) or not isinstance(bs, int) or not 1 <= bs <= 10_000:
+            _fail("block_size", bs, "an integer in [1, 10000]")
         if not isinstance(self.smooth_sat, bool):
             _fail("smooth_sat", self.smooth_sat, "True or False")
         for name in ("friction_width", "contact_width", "detection_width"):

@@ -60,3 +60,60 @@ class GrunwaldLetnikov:
         start = self.n_history - 1 - position
         window = jax.lax.dynamic_slice_in_dim(self.doubled, start, self.n_history, 0)
         return history, history @ window
+
+
+class BlockedGrunwaldLetnikov:
+    """The same GL sums, computed a block of B samples at a time (exact, fast).
+
+    For the samples of a block starting at s, the part of the sum over samples older than
+    s is known when the block starts: it is one product of a constant (B x (N_h - 1))
+    Toeplitz slab of weights with the reversed history, done once per block (a matrix
+    product under ``vmap``). The part inside the block is a (B x B) triangular sum per
+    step. Per step nothing of length N_h is read or copied.
+
+    State: (reversed full history, values of the old part for this block, block samples).
+    """
+
+    def __init__(self, orders, n_history: int, n_total: int, block: int, dt, dtype):
+        self.n_history, self.n_total, self.block, self.dtype = n_history, n_total, block, dtype
+        self.n_ops = len(orders)
+        n_w = max(n_history, block + 1)
+        weights = jnp.stack(
+            [gl_weights(a, n_w, dtype) * jnp.asarray(dt, dtype) ** (-a) for a in orders], axis=-1
+        )
+        weights = weights * (jnp.arange(n_w) < n_history)[:, None]  # short memory
+        r = jnp.arange(block)
+        # slab[r, m] = w_{r+1+m}: weight of the sample m+1 places before the block start
+        self.n_old = max(n_history - 1, 1)
+        lag = r[:, None] + 1 + jnp.arange(self.n_old)[None, :]
+        self.slab = jnp.where(
+            (lag < n_history)[..., None], weights[jnp.clip(lag, 0, n_w - 1)], 0.0
+        )  # (B, n_old, n_ops)
+        # tri[r, q] = w_{r-q} for q <= r: weights of the samples inside the block
+        lag_in = r[:, None] - r[None, :]
+        self.tri = jnp.where(
+            (lag_in >= 0)[..., None], weights[jnp.clip(lag_in, 0, n_w - 1)], 0.0
+        )  # (B, B, n_ops)
+
+    def init(self):
+        history = jnp.zeros((self.n_total + self.n_old,), self.dtype)  # reversed, zero-padded
+        return (
+            history,
+            jnp.zeros((self.block, self.n_ops), self.dtype),
+            jnp.zeros((self.block,), self.dtype),
+        )
+
+    def begin_block(self, state, start):
+        history, _, _ = state
+        recent_first = jax.lax.dynamic_slice_in_dim(history, self.n_total - start, self.n_old)
+        old = jnp.einsum("rmo,m->ro", self.slab, recent_first)
+        return history, old, jnp.zeros((self.block,), self.dtype)
+
+    def step(self, state, sample, k, offset):
+        """Store the sample of step ``k`` (offset ``offset`` in its block); values at t_k."""
+        history, old, in_block = state
+        history = jax.lax.dynamic_update_index_in_dim(history, sample, self.n_total - 1 - k, 0)
+        in_block = jax.lax.dynamic_update_index_in_dim(in_block, sample, offset, 0)
+        row = jax.lax.dynamic_index_in_dim(self.tri, offset, 0, keepdims=False)  # (B, n_ops)
+        values = jax.lax.dynamic_index_in_dim(old, offset, 0, keepdims=False) + in_block @ row
+        return (history, old, in_block), values

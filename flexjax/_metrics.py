@@ -7,6 +7,7 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
+import jax
 import jax.numpy as jnp
 
 OK, SATURATED, DIVERGED = 0, 1, 2
@@ -52,13 +53,14 @@ def init_sums(dtype) -> MetricSums:
 
 
 def accumulate(
-    sums: MetricSums, k, windows, position_error_deg, force_error, u, force, contact, v_sat
+    sums: MetricSums, active, k, windows, position_error_deg, force_error, u, force, contact, v_sat
 ) -> MetricSums:
-    """Add sample k; ``windows`` = (last index of e_p, first of e_f, first of steady)."""
+    """Add sample k (if ``active``); ``windows`` = (last index of e_p, first of e_f, first of
+    the steady window)."""
     k_c, k_p, k_s = windows
     zero = jnp.zeros_like(u)
     in_contact = contact > 0.5
-    return MetricSums(
+    new = MetricSums(
         sums.position_sq + jnp.where(k <= k_c, position_error_deg**2, zero),
         sums.force_sq + jnp.where(k >= k_p, force_error**2, zero),
         sums.voltage_sq + u**2,
@@ -67,6 +69,7 @@ def accumulate(
         jnp.maximum(sums.u_max, jnp.abs(u)),
         sums.n_saturated + (jnp.abs(u) > v_sat).astype(jnp.int32),
     )
+    return jax.tree.map(lambda a, b: jnp.where(active, a, b), new, sums)
 
 
 def finalize(sums: MetricSums, dt, horizon, n_steady, diverged) -> Metrics:

@@ -16,7 +16,7 @@ import numpy as np
 
 from ._config import Config
 from ._estimator import contact_gate, estimate
-from ._fractional import GrunwaldLetnikov
+from ._fractional import BlockedGrunwaldLetnikov
 from ._impedance import ImpedanceState, impedance_step, inverse_stiffness, reference
 from ._metrics import Metrics, MetricSums, accumulate, finalize, init_sums
 from ._params import Params
@@ -67,16 +67,21 @@ class LoopState(NamedTuple):
     observer: jnp.ndarray  # d hat of (38)
     impedance: ImpedanceState
     integral: jnp.ndarray  # T sum e (PID surface)
-    history_error: jnp.ndarray  # GL history of e (empty if unused)
-    history_rate: jnp.ndarray  # GL history of e' (empty if unused)
+    history_error: tuple  # fractional-operator state of e (empty if unused)
+    history_rate: tuple  # fractional-operator state of e' (empty if unused)
     sums: MetricSums
     diverged: jnp.ndarray  # bool
 
 
-def _fractional_operators(config: Config, gains, dtype):
+def _fractional_operators(config: Config, gains, dtype, n_total):
     orders_e, orders_rate = FRACTIONAL_ORDERS[config.surface]
     make = functools.partial(
-        GrunwaldLetnikov, n_history=config.n_history, dt=config.dt, dtype=dtype
+        BlockedGrunwaldLetnikov,
+        n_history=config.n_history,
+        n_total=n_total,
+        block=config.block_size,
+        dt=config.dt,
+        dtype=dtype,
     )
     op_e = make([order_value(n, gains) for n in orders_e]) if orders_e else None
     op_rate = make([order_value(n, gains) for n in orders_rate]) if orders_rate else None
@@ -95,7 +100,10 @@ def _run(params: Params, config: Config, series: bool):
     )
     dt = config.dt
     model = nominal_model(nom)
-    op_e, op_rate = _fractional_operators(config, gains, dtype)
+    block = config.block_size
+    n_blocks = -(-config.n_samples // block)
+    n_total = n_blocks * block  # samples past n_samples are padding, masked out below
+    op_e, op_rate = _fractional_operators(config, gains, dtype, n_total)
     windows = (
         round(config.t_c / dt),
         round(config.t_p / dt),
@@ -103,12 +111,13 @@ def _run(params: Params, config: Config, series: bool):
     )
     n_steady = config.n_samples - windows[2]
 
-    ks = jnp.arange(config.n_samples)
+    ks = jnp.arange(n_total)
     times = ks.astype(dtype) * jnp.asarray(dt, dtype)
     desired = desired_trajectory(times)
 
     def body(carry: LoopState, xs):
-        k, t, angle_d, rate_d, accel_d = xs
+        k, offset, t, angle_d, rate_d, accel_d = xs
+        active = k < config.n_samples
         x = carry.plant
         # Block I outputs and Block II estimates
         smoothing = (config.friction_width, config.contact_width)
@@ -133,9 +142,9 @@ def _run(params: Params, config: Config, series: bool):
         hist_e, frac_e = carry.history_error, ()
         hist_r, frac_r = carry.history_rate, ()
         if op_e is not None:
-            hist_e, frac_e = op_e.step(hist_e, error, k)
+            hist_e, frac_e = op_e.step(hist_e, error, k, offset)
         if op_rate is not None:
-            hist_r, frac_r = op_rate.step(hist_r, error_rate, k)
+            hist_r, frac_r = op_rate.step(hist_r, error_rate, k, offset)
         terms = surface_terms(config.surface, gains, error, error_rate, integral, frac_e, frac_r)
         z = -force_m * nom.l / model.inertia
         gain_l = gains.L_free + contact * (gains.L_contact - gains.L_free)
@@ -171,6 +180,7 @@ def _run(params: Params, config: Config, series: bool):
         force_true = contact_force(true, env, x.theta_t, x.theta_t_rate, config.contact_width)
         sums = accumulate(
             carry.sums,
+            active,
             k,
             windows,
             (angle_d - x.theta_t) * RAD2DEG,
@@ -189,7 +199,7 @@ def _run(params: Params, config: Config, series: bool):
             hist_e,
             hist_r,
             sums,
-            carry.diverged | ~ok,
+            carry.diverged | (active & ~ok),
         )
         out = None
         if series:
@@ -224,7 +234,26 @@ def _run(params: Params, config: Config, series: bool):
         init_sums(dtype),
         jnp.zeros((), bool),
     )
-    final, outputs = jax.lax.scan(body, init, (ks, times, *desired))
+
+    def run_block(carry: LoopState, xs):
+        start = xs[0][0]
+        if op_e is not None:
+            carry = carry._replace(history_error=op_e.begin_block(carry.history_error, start))
+        if op_rate is not None:
+            carry = carry._replace(history_rate=op_rate.begin_block(carry.history_rate, start))
+        return jax.lax.scan(body, carry, xs)
+
+    if config.remat:
+        run_block = jax.checkpoint(run_block)
+    offsets = jnp.tile(jnp.arange(block), n_blocks)
+    xs = jax.tree.map(
+        lambda a: a.reshape(n_blocks, block, *a.shape[1:]), (ks, offsets, times, *desired)
+    )
+    final, outputs = jax.lax.scan(run_block, init, xs)
+    if series:
+        outputs = jax.tree.map(
+            lambda a: a.reshape(n_total, *a.shape[2:])[: config.n_samples], outputs
+        )
     metrics = finalize(final.sums, dt, config.horizon, n_steady, final.diverged)
     return Result(metrics, outputs)
 

@@ -99,3 +99,28 @@ def test_switches_equal_reference(switch):
     for name in ("theta_l", "theta_t", "F_e", "u", "sigma"):
         got, want = np.asarray(getattr(result.series, name))[:end], ref[name][:end]
         assert rel_err(got, want) <= TOL, name
+
+
+@pytest.mark.parametrize(
+    "block_size,history",
+    [(1, None), (7, None), (100, 50), (333, 120), (10_000, 2000)],
+)
+def test_block_layout_equals_reference(block_size, history):
+    """The blocked GL layout is exact for any block size, including blocks longer than the
+    history, a history shorter than a block, and a block that does not divide the run."""
+    params = fj.preset("paper")
+    config = fj.Config(
+        surface="pi_lambda_d_mu",
+        horizon=2.0,
+        t_c=1.0,
+        t_p=1.5,
+        t_steady=1.8,
+        history_length=history,
+        block_size=block_size,
+    )
+    result = fj.simulate(params, config)
+    ref = simulate_reference(
+        params_to_dict(params), "pi_lambda_d_mu", n_steps=2000, history_length=history
+    )
+    for name in ("theta_l", "theta_t", "u", "sigma", "delta_hat"):
+        assert rel_err(getattr(result.series, name), ref[name]) <= TOL, name
