@@ -29,6 +29,7 @@ from ._scenarios import sample as sample
 from ._simulate import Result as Result
 from ._simulate import Series as Series
 from ._simulate import simulate as simulate
+from ._summary import summarize as summarize
 from ._trajectory import desired_trajectory as desired_trajectory
 
 __version__ = "0.1.0"
