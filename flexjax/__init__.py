@@ -3,6 +3,7 @@ impedance control of a single-link flexible arm (the closed loop of Fig. 3)."""
 
 from ._batch import batch_axes as batch_axes
 from ._batch import simulate_batch as simulate_batch
+from ._batch import simulate_vmap as simulate_vmap
 from ._config import SURFACES as SURFACES
 from ._config import Config as Config
 from ._fractional import GrunwaldLetnikov as GrunwaldLetnikov

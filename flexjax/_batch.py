@@ -28,7 +28,7 @@ def batch_axes(params: Params):
     sizes = {}
     axes = []
     for path, leaf in leaves:
-        ndim = np.ndim(leaf)
+        ndim = jnp.ndim(leaf)
         if ndim > 1:
             raise ValueError(
                 f"Params{jax.tree_util.keystr(path)} has shape {np.shape(leaf)}; "
@@ -162,6 +162,15 @@ def simulate_batch(
     return result
 
 
-def stack_results(results) -> Result:
-    """Stack single-scenario results along a new leading axis."""
-    return jax.tree.map(lambda *xs: jnp.stack(xs), *results)
+def simulate_vmap(params: Params, config: Config | None = None, *, series: bool = False):
+    """The batched closed loop as one differentiable JAX function (no chunking).
+
+    Leaves of ``params`` with a leading axis are batched, the others shared. Use this
+    inside ``jax.grad``/``jax.jit`` (e.g. for robust tuning); use :func:`simulate_batch` for
+    large sweeps (chunks, sharding, progress, checkpoints).
+    """
+    config = Config() if config is None else config
+    check_dtype(config)
+    _, axes_key, _ = batch_axes(params)
+    treedef = jax.tree_util.tree_structure(params)
+    return _compiled(axes_key, treedef, config, series)(params)
