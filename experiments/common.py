@@ -53,6 +53,9 @@ METRIC_KEYS = (
     "status",
 )
 
+# One run (flexjax simulate): the same and the number of saturated samples.
+RUN_METRIC_KEYS = (*METRIC_KEYS[:-1], "n_saturated", "status")
+
 # Command-line / override name -> (Params group, field names it sets). The plant entries
 # change the TRUE plant only: the controller's nominal model keeps the preset (SPEC).
 PARAMETERS: dict[str, tuple[str, tuple[str, ...]]] = {
@@ -92,6 +95,9 @@ def atomic_output(path: str | os.PathLike) -> Iterator[Path]:
     os.close(fd)
     try:
         yield Path(tmp)
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes 0600; give the usual permissions
         os.replace(tmp, path)
     except BaseException:
         with contextlib.suppress(FileNotFoundError):
@@ -166,9 +172,7 @@ def make_config(
     """A Config; with a horizon shorter than the paper's 10 s the metric windows
     (t_c = 3, t_p = 4.5, t_steady = 8 s) are clipped to it."""
     base = fj.Config()
-    changes = dict(
-        surface=surface, observer=observer, history_length=history_length, dtype=dtype
-    )
+    changes = dict(surface=surface, observer=observer, history_length=history_length, dtype=dtype)
     if horizon is not None:
         changes["horizon"] = horizon
         if isinstance(horizon, (int, float)) and math.isfinite(horizon) and horizon > 0:
@@ -180,3 +184,85 @@ def make_config(
 def series_numpy(series: fj.Series) -> dict[str, np.ndarray]:
     """A Series as a dict of float64 NumPy arrays."""
     return {k: np.asarray(v, dtype=np.float64) for k, v in series._asdict().items()}
+
+
+def run_single(
+    overrides: Mapping[str, float] | None = None,
+    *,
+    surface: str = "pd_mu",
+    observer: bool = True,
+    history_length: int | None = None,
+    dtype: str = "float64",
+    horizon: float | None = None,
+    series: bool = False,
+    params: fj.Params | None = None,
+) -> tuple[fj.Params, fj.Config, fj.Result]:
+    """One simulation of ``params`` (default: the paper preset) with ``overrides`` applied.
+
+    Returns the parameters and config actually used, and the flexjax Result.
+    """
+    if dtype == "float64":
+        enable_x64()
+    params = fj.preset("paper") if params is None else params
+    params = apply_overrides(params, overrides or {})
+    config = make_config(
+        surface, observer=observer, history_length=history_length, dtype=dtype, horizon=horizon
+    )
+    return params, config, fj.simulate(params, config, series=series)
+
+
+def run_record(config: fj.Config, overrides: Mapping[str, float]) -> dict:
+    """What identifies a run in its JSON: static choices and the changed parameters."""
+    return {
+        "surface": config.surface,
+        "observer": config.observer,
+        "history_length": config.history_length,
+        "dtype": config.dtype,
+        "horizon_s": config.horizon,
+        "parameters": dict(overrides),
+    }
+
+
+METRIC_UNITS = {
+    "e_p_deg": ("e_p", "deg"),
+    "e_f_N": ("e_f", "N"),
+    "rmse": ("RMSE", "deg + N"),
+    "rmsv_V": ("RMSV", "V"),
+    "t_contact_s": ("contact detected at", "s"),
+    "f_steady_N": ("steady force", "N"),
+    "u_max_V": ("max |u|", "V"),
+    "n_saturated": ("saturated samples", ""),
+    "status": ("status", ""),
+}
+
+
+def format_run(run: Mapping) -> str:
+    """One line describing a run: surface, observer, history, dtype, horizon, overrides."""
+    history = run.get("history_length")
+    parts = [
+        SURFACE_TEXT.get(run["surface"], run["surface"]),
+        f"observer {'on' if run.get('observer', True) else 'off'}",
+        f"GL history {'full' if history is None else history}",
+        str(run.get("dtype", "float64")),
+        f"t_f = {run.get('horizon_s', 10.0):g} s",
+    ]
+    overrides = run.get("parameters") or {}
+    if overrides:
+        parts.append(", ".join(f"{k} = {v:g}" for k, v in overrides.items()))
+    else:
+        parts.append("paper preset")
+    return "; ".join(parts)
+
+
+def format_metrics(metrics: Mapping) -> str:
+    """The metrics of one run, one per line with units."""
+    lines = []
+    for key, value in metrics.items():
+        label, unit = METRIC_UNITS.get(key, (key, ""))
+        if isinstance(value, float):
+            text = f"{value:.4f}" if math.isfinite(value) else "never"
+            unit = unit if math.isfinite(value) else ""
+        else:
+            text = str(value)
+        lines.append(f"  {label:<20} {text:>10} {unit}".rstrip())
+    return "\n".join(lines)

@@ -43,9 +43,7 @@ def run_table3(
     params = fj.preset("paper") if params is None else params
     rows = {}
     for surface in surfaces:
-        config = make_config(
-            surface, observer=observer, history_length=history_length, dtype=dtype
-        )
+        config = make_config(surface, observer=observer, history_length=history_length, dtype=dtype)
         result = fj.simulate(params, config, series=False)
         rows[surface] = metrics_dict(result.metrics, METRIC_KEYS)
     return rows
@@ -53,7 +51,12 @@ def run_table3(
 
 def format_table3(rows: dict[str, dict], *, title: str | None = None) -> str:
     """Our metrics beside the paper's Table III, as a fixed-width text table."""
-    pairs = (("e_p_deg", "e_p [deg]"), ("e_f_N", "e_f [N]"), ("rmse", "RMSE"), ("rmsv_V", "RMSV [V]"))
+    pairs = (
+        ("e_p_deg", "e_p [deg]"),
+        ("e_f_N", "e_f [N]"),
+        ("rmse", "RMSE"),
+        ("rmsv_V", "RMSV [V]"),
+    )
     head1 = f"{'surface':<16}" + "".join(f"{label:^17}" for _, label in pairs)
     head1 += f"{'t_contact':>10}{'F_steady':>10}{'max|u|':>8}  status"
     head2 = f"{'':<16}" + f"{'ours':>8} {'paper':>7} " * len(pairs)
@@ -69,12 +72,17 @@ def format_table3(rows: dict[str, dict], *, title: str | None = None) -> str:
         line += f"{row['t_contact_s']:>10.3f}{row['f_steady_N']:>10.3f}{row['u_max_V']:>8.3f}"
         line += f"  {row['status']}"
         lines.append(line)
-    lines.append(
-        "RMSE = e_p [deg] + e_f [N], as the paper adds them. The paper's RMSV (~2.05-2.08 V) "
-        "is not reachable in SI units (SPEC: it is the motor equation evaluated with degree "
-        "numbers); ours is lower by construction."
-    )
+    lines += [
+        "RMSE = e_p [deg] + e_f [N], as the paper adds them. The paper's RMSV (2.04-2.08 V)",
+        "is out of reach in SI units (SPEC: it is the motor equation evaluated with degree",
+        "numbers); ours is lower by construction.",
+    ]
     return "\n".join(lines)
+
+
+def write_table3(path, rows: dict[str, dict]) -> None:
+    """Write ``{surface: {metric: value}}`` atomically as JSON."""
+    write_json(path, rows)
 
 
 def describe(observer: bool, history_length: int | None, dtype: str) -> str:
@@ -92,11 +100,5 @@ def main(argv: Sequence[str] | None = None) -> int:
     return cli_main(["table3", *(sys.argv[1:] if argv is None else argv)])
 
 
-def write_table3(path, rows: dict[str, dict]) -> None:
-    """Write ``{surface: {metric: value}}`` atomically as JSON."""
-    write_json(path, rows)
-
-
 if __name__ == "__main__":  # pragma: no cover
     raise SystemExit(main())
-

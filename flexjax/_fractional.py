@@ -86,9 +86,8 @@ class BlockedGrunwaldLetnikov:
         # slab[r, m] = w_{r+1+m}: weight of the sample m+1 places before the block start
         self.n_old = max(n_history - 1, 1)
         lag = r[:, None] + 1 + jnp.arange(self.n_old)[None, :]
-        self.slab = jnp.where(
-            (lag < n_history)[..., None], weights[jnp.clip(lag, 0, n_w - 1)], 0.0
-        )  # (B, n_old, n_ops)
+        slab = jnp.where((lag < n_history)[None], weights.T[:, jnp.clip(lag, 0, n_w - 1)], 0.0)
+        self.slab = slab.reshape(self.n_ops * block, self.n_old)  # rows (order, r), contiguous
         # tri[r, q] = w_{r-q} for q <= r: weights of the samples inside the block
         lag_in = r[:, None] - r[None, :]
         self.tri = jnp.where(
@@ -106,7 +105,7 @@ class BlockedGrunwaldLetnikov:
     def begin_block(self, state, start):
         history, _, _ = state
         recent_first = jax.lax.dynamic_slice_in_dim(history, self.n_total - start, self.n_old)
-        old = jnp.einsum("rmo,m->ro", self.slab, recent_first)
+        old = (self.slab @ recent_first).reshape(self.n_ops, self.block).T
         return history, old, jnp.zeros((self.block,), self.dtype)
 
     def step(self, state, sample, k, offset):

@@ -1,0 +1,238 @@
+"""Fig. 7 of the paper: transient response of the four sliding surfaces.
+
+(a) tip angle against the desired trajectory (51), deg; (b) contact force against F_d, N;
+(c) coupling torque Gamma_l, N m; (d) control voltage u, V. Saved as a PNG (dpi 200) with the
+plotted data as an NPZ beside it. Run ``flexjax fig7 [--out PATH]``.
+"""
+
+from __future__ import annotations
+
+import sys
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+import flexjax as fj  # noqa: E402
+
+from .common import (  # noqa: E402
+    RESULTS_DIR,
+    SURFACE_COLOR,
+    SURFACE_STYLE,
+    SURFACE_TEX,
+    SURFACES,
+    atomic_output,
+    enable_x64,
+    make_config,
+    series_numpy,
+)
+
+DEFAULT_OUT = RESULTS_DIR / "fig7.png"
+RAD2DEG = 180.0 / np.pi
+DPI = 200
+FIGSIZE = (7.2, 5.0)  # in: two-column journal width
+
+# Quantities of the four panels: (series key, scale, panel title, y label).
+PANELS = (
+    ("theta_t", RAD2DEG, "(a) Tip angle", r"$\theta_t$ [deg]"),
+    ("F_e", 1.0, "(b) Contact force", r"$F_e$ [N]"),
+    ("Gamma_l", 1.0, "(c) Coupling torque", r"$\Gamma_l$ [N$\cdot$m]"),
+    ("u", 1.0, "(d) Control voltage", r"$u$ [V]"),
+)
+
+INSET_FROM = 4.5  # s, start of the e_f window t_p: the inset of (b) zooms on it
+
+# Reference curves (desired trajectory, F_d): wide and light, under the runs, over the grid.
+REF = dict(color="0.6", lw=2.6, alpha=0.55, solid_capstyle="butt", zorder=1.6)
+
+STYLE = {
+    "font.size": 8.5,
+    "axes.titlesize": 9,
+    "axes.labelsize": 8.5,
+    "legend.fontsize": 8,
+    "xtick.labelsize": 7.5,
+    "ytick.labelsize": 7.5,
+    "axes.grid": True,
+    "grid.color": "0.88",
+    "grid.linewidth": 0.6,
+    "axes.linewidth": 0.7,
+    "axes.spines.top": False,
+    "axes.spines.right": False,
+    "lines.linewidth": 1.25,
+    "mathtext.fontset": "dejavusans",
+}
+
+
+def run_fig7(
+    params: fj.Params | None = None,
+    *,
+    surfaces: Sequence[str] = SURFACES,
+    observer: bool = True,
+    history_length: int | None = None,
+    dtype: str = "float64",
+) -> dict[str, dict[str, np.ndarray]]:
+    """Time series of each surface (``{surface: {series name: float64 array}}``)."""
+    if dtype == "float64":
+        enable_x64()
+    params = fj.preset("paper") if params is None else params
+    runs = {}
+    for surface in surfaces:
+        config = make_config(surface, observer=observer, history_length=history_length, dtype=dtype)
+        runs[surface] = series_numpy(fj.simulate(params, config, series=True).series)
+    return runs
+
+
+def plot_panels(
+    runs: Mapping[str, Mapping[str, np.ndarray]],
+    F_d: float,
+    *,
+    theta_c_deg: float | None = None,
+    labels: Mapping[str, str] | None = None,
+    title: str | None = None,
+):
+    """The 2x2 figure of Fig. 7 for runs keyed by surface name; returns the Figure.
+
+    ``F_d`` (N) is drawn in (b), the wall angle ``theta_c_deg`` (if given) in (a).
+    """
+    labels = dict(SURFACE_TEX if labels is None else labels)
+    first = next(iter(runs.values()))
+    t = first["t"]
+    with plt.rc_context(STYLE):
+        fig, axes = plt.subplots(2, 2, figsize=FIGSIZE, sharex=True, layout="constrained")
+        for ax, (key, scale, panel_title, ylabel) in zip(axes.flat, PANELS):
+            if key == "theta_t":
+                ax.plot(t, first["theta_d"] * RAD2DEG, label=r"desired $\theta_d$", **REF)
+                if theta_c_deg is not None:
+                    ax.axhline(
+                        theta_c_deg, color="0.35", lw=0.8, ls=":", zorder=1.6,
+                        label=rf"wall $\theta_c$ = {theta_c_deg:g}°",
+                    )  # fmt: skip
+                ax.legend(loc="lower right", frameon=False)
+            if key == "F_e":
+                ax.axhline(F_d, label=rf"desired $F_d$ = {F_d:g} N", **REF)
+                ax.legend(loc="upper left", bbox_to_anchor=(0.0, 0.9), frameon=False)
+                if t[-1] >= INSET_FROM + 2.0:  # a horizon long enough to regulate
+                    _zoom(ax, runs, key, F_d, t_from=INSET_FROM)
+            _plot_runs(ax, runs, key, scale, labels)
+            ax.set_title(panel_title, loc="left", fontweight="bold")
+            ax.set_ylabel(ylabel)
+            ax.set_xlim(t[0], t[-1])
+            ax.margins(y=0.08)
+        for ax in axes[1]:
+            ax.set_xlabel("time $t$ [s]")
+        handles, names = axes[0, 0].get_legend_handles_labels()
+        surface_names = set(labels.values())
+        keep = [(h, n) for h, n in zip(handles, names) if n in surface_names]
+        if len(keep) > 1:  # one run: its name is in the title
+            fig.legend(
+                *zip(*keep), loc="outside lower center" if title else "outside upper center",
+                ncol=len(keep), frameon=False, handlelength=3.0, columnspacing=2.0,
+            )  # fmt: skip
+        if title:
+            fig.suptitle(title, fontsize=9)
+    return fig
+
+
+def _plot_runs(ax, runs, key, scale, labels) -> None:
+    for name, run in runs.items():
+        ax.plot(
+            run["t"],
+            run[key] * scale,
+            color=SURFACE_COLOR.get(name),
+            ls=SURFACE_STYLE.get(name, "-"),
+            label=labels.get(name, name),
+            zorder=2,
+        )
+
+
+def _zoom(ax, runs, key, level: float, t_from: float) -> None:
+    """Inset of the regulated phase t >= t_from, where the surfaces differ by ~0.1 N."""
+    inset = ax.inset_axes([0.47, 0.13, 0.5, 0.5])
+    _plot_runs(inset, runs, key, 1.0, {})
+    inset.axhline(level, **REF)
+    t = next(iter(runs.values()))["t"]
+    window = t >= t_from
+    values = np.concatenate([run[key][window] for run in runs.values()] + [[level]])
+    low, high = float(np.min(values)), float(np.max(values))
+    pad = 0.1 * max(high - low, 1e-3)
+    inset.set_xlim(t_from, t[-1])
+    inset.set_ylim(low - pad, high + pad)
+    inset.tick_params(labelsize=6.5)
+    inset.grid(True)
+    inset.set_title(rf"$t \geq {t_from:g}$ s", fontsize=7, pad=2)
+    for side in ("top", "right"):
+        inset.spines[side].set_visible(True)
+
+
+def save_figure(fig, out: str | Path) -> Path:
+    """Save ``fig`` as PNG at :data:`DPI`, atomically, and close it."""
+    out = Path(out)
+    with atomic_output(out) as tmp:
+        fig.savefig(tmp, format="png", dpi=DPI)
+    plt.close(fig)
+    return out
+
+
+def save_data(runs: Mapping[str, Mapping[str, np.ndarray]], F_d: float, out: str | Path) -> Path:
+    """The plotted data as NPZ: ``t``, ``theta_d_deg``, ``F_d``, ``surfaces`` and, per
+    surface, ``<surface>__theta_t_deg``, ``__F_e_N``, ``__Gamma_l_Nm``, ``__u_V``."""
+    out = Path(out)
+    first = next(iter(runs.values()))
+    data = {
+        "t": first["t"],
+        "theta_d_deg": first["theta_d"] * RAD2DEG,
+        "F_d": np.asarray(F_d, dtype=np.float64),
+        "surfaces": np.asarray(list(runs)),
+    }
+    units = {"theta_t": "deg", "F_e": "N", "Gamma_l": "Nm", "u": "V"}
+    for name, run in runs.items():
+        for key, scale, _, _ in PANELS:
+            data[f"{name}__{key}_{units[key]}"] = run[key] * scale
+    with atomic_output(out) as tmp, open(tmp, "wb") as fh:
+        np.savez(fh, **data)
+    return out
+
+
+def save_run_plot(
+    out: str | Path, params: fj.Params, surface: str, series: fj.Series, title: str | None = None
+) -> Path:
+    """The four panels of Fig. 7 for one run (``flexjax simulate --plot``)."""
+    fig = plot_panels(
+        {surface: series_numpy(series)},
+        float(params.impedance.F_d),
+        theta_c_deg=float(params.environment.theta_c) * RAD2DEG,
+        title=title,
+    )
+    return save_figure(fig, out)
+
+
+def make_fig7(
+    out: str | Path = DEFAULT_OUT,
+    params: fj.Params | None = None,
+    **run_options,
+) -> tuple[Path, Path]:
+    """Simulate, plot and save Fig. 7; returns (PNG path, NPZ path)."""
+    params = fj.preset("paper") if params is None else params
+    runs = run_fig7(params, **run_options)
+    F_d = float(params.impedance.F_d)
+    theta_c_deg = float(params.environment.theta_c) * RAD2DEG
+    fig = plot_panels(runs, F_d, theta_c_deg=theta_c_deg)
+    png = save_figure(fig, out)
+    npz = save_data(runs, F_d, Path(out).with_suffix(".npz"))
+    return png, npz
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``python -m experiments.fig7``: the same as ``flexjax fig7``."""
+    from .cli import main as cli_main
+
+    return cli_main(["fig7", *(sys.argv[1:] if argv is None else argv)])
+
+
+if __name__ == "__main__":  # pragma: no cover
+    raise SystemExit(main())
