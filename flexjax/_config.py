@@ -100,7 +100,10 @@ class Config:
                 _fail(name, value, "a positive finite number")
         steps = self.horizon / self.dt
         if abs(steps - round(steps)) > 1e-9 * max(1.0, steps):
-            _fail("dt", self.dt, f"a step that divides horizon = {self.horizon!r} s exactly")
+            raise ValueError(
+                f"Config.horizon = {self.horizon!r} s is not a whole number of steps of "
+                f"Config.dt = {self.dt!r} s; allowed: horizon / dt an integer"
+            )
         if round(steps) < 1:
             _fail("horizon", self.horizon, f"at least one step of dt = {self.dt!r} s")
         n_samples = round(steps) + 1
@@ -115,7 +118,13 @@ class Config:
             if isinstance(value, bool) or not isinstance(value, (int, float)):
                 _fail(name, value, f"a time in [0, {self.horizon}] s")
             if not (math.isfinite(value) and 0 <= value <= self.horizon):
-                _fail(name, value, f"a time in [0, {self.horizon}] s")
+                _fail(
+                    name,
+                    value,
+                    f"a time in [0, {self.horizon}] s (the metric windows default to the "
+                    "paper's t_c = 3, t_p = 4.5 and t_steady = 8 s: set t_c, t_p and t_steady "
+                    "for a shorter horizon)",
+                )
 
     @property
     def n_steps(self) -> int:

@@ -55,6 +55,7 @@ use ``BlockedGrunwaldLetnikov`` for that.
 
 from __future__ import annotations
 
+import functools
 import math
 from typing import NamedTuple
 
@@ -136,31 +137,60 @@ def _x_over_one_minus_exp(x):
     return jnp.where(small, series, safe / (-jnp.expm1(-safe)))
 
 
-def tail_weights(order, design: SoeDesign, dtype):
-    """c_i(alpha), (m,): sum_i c_i e^{-s_i j} ~ w_j for j >= window (no T^-alpha)."""
-    alpha = jnp.asarray(order, dtype)
+def _constants(design: SoeDesign, dtype):
+    """The alpha-independent arrays of ``_tail`` in ``dtype``."""
+    big = design.nodes[design.n_small :]
+    arrays = (
+        np.log(big),
+        _log_phi(big),
+        design.log_small,
+        _log_phi(np.exp(design.log_small)),
+        design.lagrange,
+        design.basis_slope,
+        np.asarray(design.log_rest),
+    )
+    return tuple(jnp.asarray(a, dtype) for a in arrays)
+
+
+def _tail(alpha, constants, step):
+    """c_i(alpha) from the constants of ``_constants`` (pure jnp; jit, grad, vmap)."""
+    log_big, logphi_big, log_small, logphi_small, lagrange, slope, log_rest = constants
     beta = alpha + 1.0
-    h = design.step
-    c = jnp.sin(jnp.pi * beta) / jnp.pi  # = C(alpha)
-    n_small = design.n_small
-    big = design.nodes[n_small:]
-
-    def trapezoid(s_log, s_logphi):
-        return (
-            c * h * jnp.exp(beta * jnp.asarray(s_log, dtype) + alpha * jnp.asarray(s_logphi, dtype))
-        )
-
-    w_big = trapezoid(np.log(big), _log_phi(big)) if big.size else jnp.zeros((0,), dtype)
-    small_s = np.exp(design.log_small)
-    lumped = trapezoid(design.log_small, _log_phi(small_s)) @ jnp.asarray(design.lagrange, dtype)
-    # remainder, nodes s_r e^{-m h} (m >= 0): phi(s) ~ 1 + alpha s / 2, l_i(s) ~ l_i(0) + l_i'(0) s
-    s_r = design.log_rest
-    rest0 = jnp.sinc(beta) * _x_over_one_minus_exp(beta * h) * jnp.exp(beta * s_r)
-    rest1 = c * h * jnp.exp((beta + 1.0) * s_r) / (-jnp.expm1(-(beta + 1.0) * h))
-    at_zero = jnp.zeros((n_small,), dtype).at[0].set(1.0)
-    slope = jnp.asarray(design.basis_slope, dtype)
+    h = step
+    c = jnp.sin(jnp.pi * beta) / jnp.pi  # = C(alpha) = -sin(pi alpha) / pi
+    w_big = c * h * jnp.exp(beta * log_big + alpha * logphi_big)
+    lumped = (c * h * jnp.exp(beta * log_small + alpha * logphi_small)) @ lagrange
+    # remainder, nodes s_r e^{-m h} (m >= 0): phi(s) ~ 1 + alpha s / 2, l_i(s) ~ l_i(0) + l_i'(0) s;
+    # sinc(beta) x(beta h) = C h / (1 - e^{-beta h}), finite at alpha = -1
+    rest0 = jnp.sinc(beta) * _x_over_one_minus_exp(beta * h) * jnp.exp(beta * log_rest)
+    rest1 = c * h * jnp.exp((beta + 1.0) * log_rest) / (-jnp.expm1(-(beta + 1.0) * h))
+    at_zero = (jnp.arange(slope.shape[0]) == 0).astype(slope.dtype)
     w_small = lumped + rest0 * at_zero + rest1 * (slope + alpha / 2.0 * at_zero)
     return jnp.concatenate([w_small, w_big])
+
+
+def tail_weights(order, design: SoeDesign, dtype):
+    """c_i(alpha), (m,): sum_i c_i e^{-s_i j} ~ w_j for j >= window (no T^-alpha)."""
+    return _tail_jit(jnp.asarray(order, dtype), _constants(design, dtype), design.step)
+
+
+_tail_jit = jax.jit(_tail, static_argnums=2)
+
+
+@functools.partial(jax.jit, static_argnums=(3, 4))
+def _operator_weights(orders, dt, constants, step, window):
+    """Reversed, doubled window weights (2 n_w, n_ops) and tail coefficients (m, n_ops)."""
+    lo, hi = ORDER_RANGE
+
+    def one(alpha):
+        scale = dt ** (-alpha)
+        ok = (alpha >= lo) & (alpha <= hi)
+        tail = jnp.where(ok, _tail(alpha, constants, step) * scale, jnp.nan)
+        return gl_weights(alpha, window, orders.dtype) * scale, tail
+
+    window_weights, tails = jax.vmap(one, out_axes=-1)(orders)
+    reversed_weights = window_weights[::-1]
+    return jnp.concatenate([reversed_weights, reversed_weights], axis=0), tails
 
 
 def _check_orders(orders) -> None:
@@ -224,17 +254,10 @@ class SumOfExponentials:
         self.decay = jnp.asarray(np.exp(-nodes), dtype)  # e^{-s_i}
         self.entry = jnp.asarray(np.exp(-nodes * (window - 1)), dtype)  # e^{-s_i (n_w - 1)}
 
-        lo, hi = ORDER_RANGE
-        cols_w, cols_c = [], []
-        for a in orders:
-            a = jnp.asarray(a, dtype)
-            scale = jnp.asarray(dt, dtype) ** (-a)
-            ok = (a >= lo) & (a <= hi)
-            cols_w.append(gl_weights(a, window, dtype) * scale)
-            cols_c.append(jnp.where(ok, tail_weights(a, self.design, dtype) * scale, jnp.nan))
-        reversed_weights = jnp.stack(cols_w, axis=-1)[::-1]  # (n_w, n_ops)
-        self.doubled = jnp.concatenate([reversed_weights, reversed_weights], axis=0)
-        self.coefficients = jnp.stack(cols_c, axis=-1)  # (n_nodes, n_ops), T^-alpha included
+        orders = jnp.stack([jnp.asarray(a, dtype) for a in orders])
+        self.doubled, self.coefficients = _operator_weights(
+            orders, jnp.asarray(dt, dtype), _constants(self.design, dtype), self.design.step, window
+        )  # coefficients: (n_nodes, n_ops), T^-alpha included
 
     def init(self):
         return (jnp.zeros((self.window,), self.dtype), jnp.zeros((self.n_nodes,), self.dtype))
