@@ -9,6 +9,12 @@ from ._config import Config as Config
 from ._fractional import GrunwaldLetnikov as GrunwaldLetnikov
 from ._fractional import gl_derivative as gl_derivative
 from ._fractional import gl_weights as gl_weights
+from ._io import config_from_dict as config_from_dict
+from ._io import config_to_dict as config_to_dict
+from ._io import load_json as load_json
+from ._io import params_from_dict as params_from_dict
+from ._io import params_to_dict as params_to_dict
+from ._io import write_json_atomic as write_json_atomic
 from ._metrics import DIVERGED as DIVERGED
 from ._metrics import OK as OK
 from ._metrics import SATURATED as SATURATED

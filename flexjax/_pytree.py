@@ -70,7 +70,7 @@ def check_field(owner: str, name: str, value: Any, meta: dict) -> None:
     bad |= (arr <= low) if meta["low_open"] else (arr < low)
     bad |= (arr >= high) if meta["high_open"] else (arr > high)
     if np.any(bad):
-        shown = arr[bad].ravel()[0] if arr.ndim else float(arr)
+        shown = float(arr[bad].ravel()[0]) if arr.ndim else float(arr)
         where = "" if arr.ndim == 0 else f" (element {int(np.argmax(bad))} of the batch)"
         raise ValueError(
             f"{owner}.{name} = {shown!r}{unit}{where} is out of range; allowed: a finite value "

@@ -1,0 +1,138 @@
+"""Parameters and configuration to and from plain dicts / JSON files, strictly checked."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import os
+import tempfile
+
+import numpy as np
+
+from ._config import Config
+from ._params import Params, preset
+
+_GROUPS = ("plant", "nominal", "environment", "impedance", "gains")
+
+
+def params_to_dict(params: Params) -> dict:
+    """``{"plant": {"J": ..., ...}, "nominal": {...}, ...}`` with Python floats (or lists)."""
+
+    def plain(x):
+        arr = np.asarray(x)
+        return float(arr) if arr.ndim == 0 else arr.astype(float).tolist()
+
+    return {
+        g: {f: plain(getattr(getattr(params, g), f)) for f in type(getattr(params, g)).field_names}
+        for g in _GROUPS
+    }
+
+
+def params_from_dict(data: dict, base: Params | None = None) -> Params:
+    """Params from a (partial) dict; missing values come from ``base`` (the paper preset).
+
+    Unknown groups or fields and non-numeric values raise ``ValueError`` naming them.
+    """
+    base = preset("paper") if base is None else base
+    if not isinstance(data, dict):
+        raise ValueError(f"params must be a JSON object (dict), got {type(data).__name__}")
+    unknown = set(data) - set(_GROUPS)
+    if unknown:
+        raise ValueError(f"unknown parameter group(s) {sorted(unknown)}; allowed: {list(_GROUPS)}")
+    changes = {}
+    for group, fields in data.items():
+        current = getattr(base, group)
+        if not isinstance(fields, dict):
+            raise ValueError(f"params[{group!r}] must be an object of fields, got {fields!r}")
+        bad = set(fields) - set(type(current).field_names)
+        if bad:
+            raise ValueError(
+                f"unknown field(s) {sorted(bad)} in params[{group!r}]; "
+                f"allowed: {list(type(current).field_names)}"
+            )
+        for name, value in fields.items():
+            if isinstance(value, bool) or not isinstance(value, (int, float, list)):
+                raise ValueError(
+                    f"params[{group!r}][{name!r}] = {value!r} has type {type(value).__name__}; "
+                    "allowed: a number (or a list of numbers for a batch)"
+                )
+        changes[group] = current.replace(
+            **{k: (np.asarray(v, float) if isinstance(v, list) else v) for k, v in fields.items()}
+        )
+    return base.replace(**changes)
+
+
+def config_to_dict(config: Config) -> dict:
+    return dataclasses.asdict(config)
+
+
+def config_from_dict(data: dict) -> Config:
+    """Config from a dict; unknown keys and wrong types raise ``ValueError`` naming them."""
+    if not isinstance(data, dict):
+        raise ValueError(f"config must be a JSON object (dict), got {type(data).__name__}")
+    fields = {f.name: f for f in dataclasses.fields(Config)}
+    unknown = set(data) - set(fields)
+    if unknown:
+        raise ValueError(f"unknown Config key(s) {sorted(unknown)}; allowed: {sorted(fields)}")
+    defaults = Config()
+    for key, value in data.items():
+        default = getattr(defaults, key)
+        kind = type(default) if default is not None else int
+        ok = isinstance(value, kind) and not (kind is not bool and isinstance(value, bool))
+        if kind is float and isinstance(value, int) and not isinstance(value, bool):
+            ok = True
+        if key == "history_length" and value is None:
+            ok = True
+        if not ok:
+            raise ValueError(
+                f"Config.{key} = {value!r} has type {type(value).__name__}; "
+                f"allowed: {kind.__name__}{' or null' if key == 'history_length' else ''}"
+            )
+    return Config(**data)
+
+
+def load_json(path: str) -> tuple[Params, Config]:
+    """Read ``{"params": {...}, "config": {...}}`` (both optional) from a JSON file."""
+    with open(path) as f:
+        try:
+            data = json.load(f)
+        except json.JSONDecodeError as exc:
+            raise ValueError(f"{path}: not valid JSON ({exc})") from exc
+    if not isinstance(data, dict):
+        raise ValueError(f"{path}: the top level must be an object with 'params' and/or 'config'")
+    unknown = set(data) - {"params", "config"}
+    if unknown:
+        raise ValueError(f"{path}: unknown key(s) {sorted(unknown)}; allowed: ['config', 'params']")
+    return params_from_dict(data.get("params", {})), config_from_dict(data.get("config", {}))
+
+
+def _clean(obj):
+    """JSON-safe: NumPy scalars/arrays to Python, non-finite floats to None."""
+    if isinstance(obj, dict):
+        return {str(k): _clean(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_clean(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return _clean(obj.tolist())
+    if isinstance(obj, np.generic):
+        obj = obj.item()
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    return obj
+
+
+def write_json_atomic(path: str, data) -> None:
+    """Write JSON through a temporary file and ``os.replace``: never a half-written file."""
+    directory = os.path.dirname(os.path.abspath(path))
+    os.makedirs(directory, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=directory, prefix=".tmp-", suffix=".json")
+    try:
+        with os.fdopen(fd, "w") as f:
+            json.dump(_clean(data), f, indent=2)
+            f.write("\n")
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.remove(tmp)
+        raise
