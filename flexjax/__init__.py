@@ -20,6 +20,9 @@ from ._metrics import OK as OK
 from ._metrics import SATURATED as SATURATED
 from ._metrics import Metrics as Metrics
 from ._metrics import status_name as status_name
+from ._oustaloup import Oustaloup as Oustaloup
+from ._oustaloup import oustaloup_response as oustaloup_response
+from ._params import Band as Band
 from ._params import Environment as Environment
 from ._params import Gains as Gains
 from ._params import Impedance as Impedance
@@ -36,6 +39,7 @@ from ._scenarios import sample as sample
 from ._simulate import Result as Result
 from ._simulate import Series as Series
 from ._simulate import simulate as simulate
+from ._soe import SumOfExponentials as SumOfExponentials
 from ._summary import summarize as summarize
 from ._trajectory import desired_trajectory as desired_trajectory
 

@@ -6,7 +6,7 @@ import dataclasses
 import math
 
 SURFACES = ("pd", "pid", "pd_mu", "pi_lambda_d_mu")
-FRACTIONAL_METHODS = ("gl",)
+FRACTIONAL_METHODS = ("gl", "soe", "oustaloup")
 ANGLE_CHOICES = ("load", "tip")
 DTYPES = ("float64", "float32")
 
@@ -27,7 +27,12 @@ class Config:
         horizon: t_f in s; must be a whole number of steps.
         history_length: GL history length N_h in samples; None is full memory
             (n_steps + 1 samples).
-        fractional: fractional-operator method, "gl" (Grunwald-Letnikov).
+        fractional: fractional-operator method: "gl" (Grunwald-Letnikov over the history,
+            the default), "soe" (the same full-memory GL sums, O(1) per step: an exact window
+            of recent samples plus a sum of exponentials for the older weights, accurate to
+            ~1e-10) or "oustaloup" (the CRONE recursive filter the paper simulated, band
+            ``Params.band``).
+        oustaloup_order: N of the Oustaloup filter (2N + 1 poles and zeros).
         dtype: "float64" (needs jax_enable_x64) or "float32".
         impedance_angle: angle of the hypothetical contact angle (19): "load" (SPEC) or "tip".
         surface_angle: angle of the sliding surface: "load" (SPEC, (26)-(28)) or "tip" (A.1).
@@ -51,6 +56,7 @@ class Config:
     horizon: float = 10.0
     history_length: int | None = None
     fractional: str = "gl"
+    oustaloup_order: int = 5
     dtype: str = "float64"
     impedance_angle: str = "load"
     surface_angle: str = "load"
@@ -79,6 +85,9 @@ class Config:
         for name in ("smooth_sat", "remat"):
             if not isinstance(getattr(self, name), bool):
                 _fail(name, getattr(self, name), "True or False")
+        order = self.oustaloup_order
+        if isinstance(order, bool) or not isinstance(order, int) or not 1 <= order <= 20:
+            _fail("oustaloup_order", order, "an integer in [1, 20]")
         bs = self.block_size
         if isinstance(bs, bool) or not isinstance(bs, int) or not 1 <= bs <= 10_000:
             _fail("block_size", bs, "an integer in [1, 10000]")
@@ -113,6 +122,12 @@ class Config:
                 _fail("history_length", hist, f"None or an integer in [1, {n_samples}]")
             if not 1 <= hist <= n_samples:
                 _fail("history_length", hist, f"None or an integer in [1, {n_samples}] samples")
+        if self.fractional == "soe" and hist is not None and hist < n_samples:
+            _fail(
+                "history_length",
+                hist,
+                "None (full memory) with fractional='soe'; short memory needs fractional='gl'",
+            )
         for name in ("t_c", "t_p", "t_steady"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, float)):

@@ -13,7 +13,7 @@ import numpy as np
 from ._config import Config
 from ._params import Params, preset
 
-_GROUPS = ("plant", "nominal", "environment", "impedance", "gains")
+_GROUPS = ("plant", "nominal", "environment", "impedance", "gains", "band")
 
 
 def params_to_dict(params: Params) -> dict:

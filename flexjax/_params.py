@@ -74,6 +74,25 @@ class Gains:
     phi: float = bounded(0.1, **POS, doc="boundary layer of sat() (35)")
 
 
+@pytree_dataclass
+class Band:
+    """Frequency band [omega_b, omega_h] of the Oustaloup (CRONE) approximation of s^alpha.
+
+    Used only with ``Config(fractional="oustaloup")``; defaults are the common CRONE/FOMCON ones.
+    """
+
+    omega_b: float = bounded(1e-3, **POS, unit="rad/s", doc="low end of the band")
+    omega_h: float = bounded(1e3, **POS, unit="rad/s", doc="high end of the band")
+
+    def __check__(self):
+        import numpy as np
+
+        if np.any(np.asarray(self.omega_b) >= np.asarray(self.omega_h)):
+            raise ValueError(
+                f"Band.omega_b = {self.omega_b!r} must be below Band.omega_h = {self.omega_h!r}"
+            )
+
+
 def check_lyapunov(gains: Gains) -> None:
     """Raise ``ValueError`` unless the sufficient conditions of (46) hold.
 
@@ -94,13 +113,14 @@ def check_lyapunov(gains: Gains) -> None:
 @pytree_dataclass
 class Params:
     """Everything that can vary and be differentiated: true plant, nominal model,
-    environment, impedance design and gains."""
+    environment, impedance design, gains (and the Oustaloup band)."""
 
     plant: Plant = None
     nominal: Plant = None
     environment: Environment = None
     impedance: Impedance = None
     gains: Gains = None
+    band: Band = None
 
     def __check__(self):
         for name, kind in (
@@ -109,6 +129,7 @@ class Params:
             ("environment", Environment),
             ("impedance", Impedance),
             ("gains", Gains),
+            ("band", Band),
         ):
             value = getattr(self, name)
             if value is None:
@@ -123,5 +144,5 @@ PRESETS = ("paper",)
 def preset(name: str = "paper") -> Params:
     """Named parameter sets. ``"paper"``: Table I + Table II + SPEC's missing values."""
     if name == "paper":
-        return Params(Plant(), Plant(), Environment(), Impedance(), Gains())
+        return Params(Plant(), Plant(), Environment(), Impedance(), Gains(), Band())
     raise ValueError(f"unknown preset {name!r}; allowed: {list(PRESETS)}")

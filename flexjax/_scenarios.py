@@ -16,7 +16,7 @@ import numpy as np
 
 from ._params import Params
 
-GROUPS = ("plant", "nominal", "environment", "impedance", "gains")
+GROUPS = ("plant", "nominal", "environment", "impedance", "gains", "band")
 _BARE_SEARCH = ("plant", "environment", "impedance", "gains")
 
 

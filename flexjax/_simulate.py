@@ -19,6 +19,7 @@ from ._estimator import contact_gate, estimate
 from ._fractional import BlockedGrunwaldLetnikov
 from ._impedance import ImpedanceState, impedance_step, inverse_stiffness, reference
 from ._metrics import Metrics, MetricSums, accumulate, finalize, init_sums
+from ._oustaloup import Oustaloup
 from ._params import Params
 from ._plant import PlantState, amplifier, contact_force, coupling_torque, plant_rhs, rk4_step
 from ._sliding import (
@@ -28,6 +29,7 @@ from ._sliding import (
     order_value,
     surface_terms,
 )
+from ._soe import SumOfExponentials
 from ._trajectory import desired_trajectory
 
 RAD2DEG = 180.0 / np.pi
@@ -73,10 +75,21 @@ class LoopState(NamedTuple):
     diverged: jnp.ndarray  # bool
 
 
-def _fractional_operators(config: Config, gains, dtype, n_total):
+def _fractional_operators(config: Config, params: Params, dtype, n_total):
+    gains = params.gains
     orders_e, orders_rate = FRACTIONAL_ORDERS[config.surface]
+    if config.fractional == "gl":
+        method, options = BlockedGrunwaldLetnikov, {}
+    elif config.fractional == "soe":
+        method, options = SumOfExponentials, {}
+    else:
+        method = Oustaloup
+        options = dict(
+            omega_b=params.band.omega_b, omega_h=params.band.omega_h, order=config.oustaloup_order
+        )
     make = functools.partial(
-        BlockedGrunwaldLetnikov,
+        method,
+        **options,
         n_history=config.n_history,
         n_total=n_total,
         block=config.block_size,
@@ -103,7 +116,7 @@ def _run(params: Params, config: Config, series: bool):
     block = config.block_size
     n_blocks = -(-config.n_samples // block)
     n_total = n_blocks * block  # samples past n_samples are padding, masked out below
-    op_e, op_rate = _fractional_operators(config, gains, dtype, n_total)
+    op_e, op_rate = _fractional_operators(config, params, dtype, n_total)
     windows = (
         round(config.t_c / dt),
         round(config.t_p / dt),

@@ -44,9 +44,12 @@ Supported orders: -1 <= alpha <= 2 (the loop's mu, 1 - mu, -lam, 2 - lam - mu wi
 mu, lam in (0, 1]). Concrete orders outside raise ValueError; traced orders outside
 give NaN values.
 
-Measured (float64 defaults, window 16, N = 10,101 lags, 42 nodes): worst relative error
-of the tail weights over j in [16, N - 1] and alpha in [-1, 2] about 3e-11 (at
-alpha -> 2), below 5e-12 for alpha <= 1.1; float32 defaults (31 nodes) about 5e-8.
+Measured (defaults, window 16, N = 10,100 lags): float64, 42 nodes: worst relative
+error of the tail weights over j in [16, N - 1] and alpha in [-1, 2] 2.6e-11 (at
+alpha -> 2; 3.2e-12 for alpha <= 1, 9.2e-12 for alpha <= 1.5); float32, 32 nodes: 4.7e-8.
+Operator values on 10,001 samples of smooth signals agree with the direct GL sum to
+<= 5e-11 (scale-relative) for alpha in [-1, 1.1]; orders above 1 of a signal much larger
+than its derivative lose more to cancellation (t^2 at alpha = 1.9: ~1e-7).
 
 Full memory only: a short-memory history (w_j = 0 for j >= N_h) is not a sum of
 decaying exponentials and would need the samples of N_h steps back (O(N_h) state);
@@ -218,6 +221,7 @@ class SumOfExponentials:
 
     Options: ``window`` (n_w, default 16), ``step`` (trapezoidal step h in log s, default
     0.3 in float64, 0.4 in float32), ``small_nodes`` (points on [0, 1/N], default 9 / 7).
+    With the defaults and N = 10,100: 42 nodes in float64, 32 in float32.
     Orders: -1 <= alpha <= 2 (module docstring). Lags are resolved up to n_total - 1.
     """
 
