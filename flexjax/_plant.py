@@ -45,6 +45,23 @@ def coulomb_torque(plant: Plant, motor_rate, voltage, stick_threshold, width=0.0
     return jnp.where(moving, plant.gamma_c * jnp.sign(motor_rate), stuck)
 
 
+def motor_drive(plant: Plant, motor_rate, voltage, stick_threshold, width=0.0):
+    """Net motor torque at the load, K n V - n Gamma_coul of (4).
+
+    Stopped below breakaway it is exactly zero: written as n sign(V) max(K|V| - Gamma_c, 0)
+    rather than as a difference that roundoff would leave slightly non-zero.
+    """
+    applied = plant.K * plant.n * voltage
+    if width > 0.0:
+        return applied - plant.n * coulomb_torque(plant, motor_rate, voltage, 0.0, width)
+    moving = jnp.abs(motor_rate) >= stick_threshold
+    sliding = applied - plant.n * plant.gamma_c * jnp.sign(motor_rate)
+    stuck = (
+        plant.n * jnp.sign(voltage) * jnp.maximum(plant.K * jnp.abs(voltage) - plant.gamma_c, 0.0)
+    )
+    return jnp.where(moving, sliding, stuck)
+
+
 def contact_force(plant: Plant, env: Environment, theta_t, theta_t_rate, width=0.0):
     """F_e = k_e l (theta_t - theta_c) + v_e l theta_t', eq. (10), while theta_t >= theta_c.
 
@@ -73,13 +90,10 @@ def plant_rhs(
     deflection = state.theta_l - state.theta_t
     torque = coupling_torque(plant, deflection)
     motor_rate = plant.n * state.theta_l_rate
-    friction = coulomb_torque(plant, motor_rate, voltage, stick_threshold, friction_width)
-    load_accel = (
-        plant.K * plant.n * voltage
-        - plant.v * plant.n**2 * state.theta_l_rate
-        - plant.n * friction
-        - torque
-    ) / (plant.J * plant.n**2)
+    drive = motor_drive(plant, motor_rate, voltage, stick_threshold, friction_width)
+    load_accel = (drive - plant.v * plant.n**2 * state.theta_l_rate - torque) / (
+        plant.J * plant.n**2
+    )
     force = contact_force(plant, env, state.theta_t, state.theta_t_rate, contact_width)
     tip_accel = (
         torque
