@@ -4,6 +4,7 @@ memory, with the batch axis sharded over all local devices."""
 from __future__ import annotations
 
 import functools
+import hashlib
 import os
 import tempfile
 
@@ -73,9 +74,19 @@ def _shard(params: Params, axes_key, devices):
     return jax.tree_util.tree_unflatten(treedef, placed)
 
 
-def _save_chunks(path, chunks):
+def _fingerprint(params: Params, config: Config, series: bool, chunk_size: int) -> str:
+    """What a checkpoint's chunks depend on: every parameter value, the config, the layout."""
+    digest = hashlib.sha256(repr((config, series, chunk_size)).encode())
+    for leaf in jax.tree_util.tree_leaves(params):
+        arr = np.asarray(leaf, dtype=np.float64)
+        digest.update(repr(arr.shape).encode())
+        digest.update(arr.tobytes())
+    return digest.hexdigest()
+
+
+def _save_chunks(path, chunks, fingerprint):
     """Write finished chunks atomically (temporary file + rename)."""
-    flat = {}
+    flat = {"fingerprint": np.array(fingerprint)}
     for i, chunk in enumerate(chunks):
         for j, leaf in enumerate(jax.tree_util.tree_leaves(chunk)):
             flat[f"c{i}_{j}"] = leaf
@@ -88,9 +99,12 @@ def _save_chunks(path, chunks):
     os.replace(tmp, path)
 
 
-def _load_chunks(path, template):
+def _load_chunks(path, template, fingerprint):
+    """Finished chunks of a checkpoint made for the same batch, or [] for any other."""
     leaves, treedef = jax.tree_util.tree_flatten(template)
     with np.load(path) as data:
+        if "fingerprint" not in data or str(data["fingerprint"]) != fingerprint:
+            return []
         n = int(data["n_chunks"])
         return [
             jax.tree_util.tree_unflatten(treedef, [data[f"c{i}_{j}"] for j in range(len(leaves))])
@@ -120,7 +134,9 @@ def simulate_batch(
         devices: devices to shard the batch axis over (default: all local devices).
         progress: print a progress line per chunk.
         checkpoint: NPZ path; finished chunks are saved there atomically after each chunk and
-            reloaded on a rerun with the same batch, so an interrupted sweep loses nothing.
+            reloaded on a rerun of the same batch (same values, config and chunking: a
+            fingerprint is stored with them; a checkpoint of another batch is ignored and
+            overwritten), so an interrupted sweep loses nothing.
 
     Returns:
         ``Result`` with a leading batch axis on every leaf (NumPy arrays); the per-scenario
@@ -144,9 +160,10 @@ def simulate_batch(
     n_chunks = -(-size // chunk_size)
 
     chunks = []
+    fingerprint = _fingerprint(params, config, series, chunk_size) if checkpoint else ""
     if checkpoint and os.path.exists(checkpoint):
         template = jax.eval_shape(fn, _take(params, axes_key, np.zeros(chunk_size, int)))
-        chunks = _load_chunks(checkpoint, template)[:n_chunks]
+        chunks = _load_chunks(checkpoint, template, fingerprint)[:n_chunks]
     with Progress(n_chunks, "simulate_batch", enabled=progress) as bar:
         bar.update(len(chunks), "(from checkpoint)" if chunks else "")
         for c in range(len(chunks), n_chunks):
@@ -156,7 +173,7 @@ def simulate_batch(
             out = jax.device_get(fn(part))
             chunks.append(out)
             if checkpoint:
-                _save_chunks(checkpoint, chunks)
+                _save_chunks(checkpoint, chunks, fingerprint)
             bar.update(1, f"{min((c + 1) * chunk_size, size)}/{size} scenarios")
     result = jax.tree.map(lambda *xs: np.concatenate(xs, axis=0)[:size], *chunks)
     return result

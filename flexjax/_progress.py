@@ -27,10 +27,9 @@ class Progress:
         width = 24
         bar = "#" * round(frac * width) + "-" * (width - round(frac * width))
         elapsed = time.perf_counter() - self.start
-        eta = elapsed / frac - elapsed if frac > 0 else float("nan")
+        left = f"{elapsed / frac - elapsed:6.1f}s left" if frac > 0 else "   ...  left"
         line = (
-            f"{self.label} [{bar}] {self.done}/{self.total} "
-            f"{elapsed:6.1f}s elapsed, {eta:6.1f}s left {note}"
+            f"{self.label} [{bar}] {self.done}/{self.total} {elapsed:6.1f}s elapsed, {left} {note}"
         )
         if self._tty:
             self.stream.write("\r" + line)

@@ -159,3 +159,16 @@ def test_sharded_over_four_host_devices_equals_unsharded():
     )
     assert out.returncode == 0, out.stderr[-3000:]
     assert "OK 4" in out.stdout
+
+
+def test_checkpoint_of_another_batch_is_not_reused(tmp_path):
+    base = fj.preset("paper")
+    config = fj.Config(surface="pd", horizon=1.0, t_c=0.5, t_p=0.7, t_steady=0.9)
+    path = str(tmp_path / "sweep.npz")
+    first = fj.sample(base, {"environment.k_e": (10.0, 1000.0, "log")}, n=4, seed=1)
+    second = fj.sample(base, {"environment.k_e": (10.0, 1000.0, "log")}, n=4, seed=2)
+    fj.simulate_batch(first, config, chunk_size=2, checkpoint=path)
+    resumed = fj.simulate_batch(second, config, chunk_size=2, checkpoint=path)
+    fresh = fj.simulate_batch(second, config, chunk_size=2)
+    for a, b in zip(resumed.metrics, fresh.metrics):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
