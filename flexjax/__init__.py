@@ -6,6 +6,7 @@ from ._batch import simulate_batch as simulate_batch
 from ._batch import simulate_vmap as simulate_vmap
 from ._config import SURFACES as SURFACES
 from ._config import Config as Config
+from ._devices import use_host_devices as use_host_devices
 from ._fractional import GrunwaldLetnikov as GrunwaldLetnikov
 from ._fractional import gl_derivative as gl_derivative
 from ._fractional import gl_weights as gl_weights

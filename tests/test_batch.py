@@ -172,3 +172,17 @@ def test_checkpoint_of_another_batch_is_not_reused(tmp_path):
     fresh = fj.simulate_batch(second, config, chunk_size=2)
     for a, b in zip(resumed.metrics, fresh.metrics):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+
+
+def test_use_host_devices_in_a_fresh_process():
+    code = (
+        "import flexjax as fj, jax\n"
+        "assert fj.use_host_devices(3)\n"
+        "assert len(jax.devices()) == 3\n"
+        "assert not fj.use_host_devices(2)  # backend already up: nothing changes\n"
+        "print('OK')\n"
+    )
+    env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
+                         timeout=300)  # fmt: skip
+    assert "OK" in out.stdout, out.stderr[-2000:]
