@@ -393,6 +393,34 @@ def _run_robustness(args: argparse.Namespace) -> None:
     print(rb.format_summary(data))
 
 
+# ---------------------------------------------------------------------------------------
+def _add_tune(parser: argparse.ArgumentParser) -> None:
+    from . import tune
+
+    tune.add_arguments(parser)
+
+
+def _run_tune(args: argparse.Namespace) -> int | None:
+    from . import tune
+
+    return tune.run(args)
+
+
+# ---------------------------------------------------------------------------------------
+# fidelity (Table III against the paper: operator, units, missing values)
+# ---------------------------------------------------------------------------------------
+def _add_fidelity(parser: argparse.ArgumentParser) -> None:
+    from .fidelity import add_arguments
+
+    add_arguments(parser)
+
+
+def _run_fidelity(args: argparse.Namespace) -> None:
+    from .fidelity import run_from_args
+
+    run_from_args(args)
+
+
 COMMANDS: dict[str, Command] = {
     "simulate": Command("one closed-loop run; print its metrics", _add_simulate, _run_simulate),
     "table3": Command("Table III: the four surfaces beside the paper", _add_table3, _run_table3),
@@ -404,6 +432,9 @@ COMMANDS: dict[str, Command] = {
     "fig12": Command("Fig. 12: observer on vs conventional SMC", _add_fig12, _run_fig12),
     "robustness": Command(
         "Monte Carlo report over random plants and environments", _add_robustness, _run_robustness
+    ),
+    "fidelity": Command(
+        "Table III vs the paper: operator, units, missing values", _add_fidelity, _run_fidelity
     ),
 }
 

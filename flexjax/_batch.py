@@ -44,7 +44,12 @@ def batch_axes(params: Params):
             + ", ".join(f"Params{k}: {v}" for k, v in sizes.items())
             + "; allowed: one common batch length"
         )
-    size = next(iter(sizes.values())) if sizes else 1
+    if not sizes:
+        raise ValueError(
+            "no batched parameter: every leaf of Params is a scalar; allowed: at least one "
+            "1-D leaf (build batches with flexjax.grid or flexjax.sample), or use simulate()"
+        )
+    size = next(iter(sizes.values()))
     return jax.tree_util.tree_unflatten(treedef, [a for a in axes]), tuple(axes), size
 
 
