@@ -64,6 +64,7 @@ def params_from_dict(data: dict, base: Params | None = None) -> Params:
 
 
 def config_to_dict(config: Config) -> dict:
+    """A Config as a plain dict (the inverse of :func:`config_from_dict`)."""
     return dataclasses.asdict(config)
 
 
