@@ -394,6 +394,8 @@ def _run_robustness(args: argparse.Namespace) -> None:
 
 
 # ---------------------------------------------------------------------------------------
+# tune
+# ---------------------------------------------------------------------------------------
 def _add_tune(parser: argparse.ArgumentParser) -> None:
     from . import tune
 
@@ -425,6 +427,9 @@ COMMANDS: dict[str, Command] = {
     "simulate": Command("one closed-loop run; print its metrics", _add_simulate, _run_simulate),
     "table3": Command("Table III: the four surfaces beside the paper", _add_table3, _run_table3),
     "fig7": Command("Fig. 7: transient response of the four surfaces", _add_fig7, _run_fig7),
+    "tune": Command(
+        "gradient tuning of the gains vs CMA-ES and random search", _add_tune, _run_tune
+    ),
     "fig8": Command("Fig. 8: environment stiffness k_e sweep", _add_fig8, _run_fig8),
     "fig9": Command("Fig. 9: environment damping v_e sweep", _add_fig9, _run_fig9),
     "fig10": Command("Fig. 10: hypothetical stiffness k_e* sweep", _add_fig10, _run_fig10),

@@ -1,0 +1,50 @@
+"""Gradient tuning of the flexjax closed loop, with derivative-free baselines.
+
+Built on flexjax's public API only. The pieces, one per module:
+
+- :class:`Space` (``_space.py``): the tunables (S_p, S_d, mu, k_s, k_st, dp/dsigma by default)
+  and their boxes, including the Lyapunov conditions of (46) and dp/dsigma * T <= 0.5;
+  ``z -> Params`` is smooth and bounded for every real z.
+- :class:`Objective` (``_objective.py``): J = RMSE + w RMSV on one scenario or a batch (mean,
+  smooth max, CVaR), diverged scenarios penalised and counted; its gradient in forward or
+  reverse mode; populations evaluated in one batched call.
+- :func:`optimize` (``_optimize.py``): Adam (clipped) or L-BFGS, early stopping, atomic
+  checkpoints and bitwise resume.
+- :func:`cmaes`, :func:`random_search` (``_baselines.py``): baselines at an equal budget.
+- ``_cost.py``: the cost model (simulations per gradient), ``_scenarios.py``: training and
+  held-out batches, ``_evaluate.py``: reports and the T/2, T/4 check, ``_checkpoint.py``.
+"""
+
+from ._baselines import SearchResult as SearchResult
+from ._baselines import cmaes as cmaes
+from ._baselines import random_search as random_search
+from ._checkpoint import load_checkpoint as load_checkpoint
+from ._checkpoint import save_checkpoint as save_checkpoint
+from ._cost import GRADIENT_COST as GRADIENT_COST
+from ._cost import gradient_sims as gradient_sims
+from ._cost import measure_cost as measure_cost
+from ._cost import value_sims as value_sims
+from ._evaluate import evaluate as evaluate
+from ._evaluate import series_of as series_of
+from ._evaluate import step_check as step_check
+from ._objective import AGGREGATIONS as AGGREGATIONS
+from ._objective import SMOOTHING as SMOOTHING
+from ._objective import Objective as Objective
+from ._objective import aggregate as aggregate
+from ._objective import exact as exact
+from ._objective import smoothed as smoothed
+from ._optimize import OPTIMIZERS as OPTIMIZERS
+from ._optimize import Settings as Settings
+from ._optimize import TuneResult as TuneResult
+from ._optimize import optimize as optimize
+from ._scenarios import HELD_OUT_SEED as HELD_OUT_SEED
+from ._scenarios import UNCERTAINTIES as UNCERTAINTIES
+from ._scenarios import disjoint as disjoint
+from ._scenarios import held_out_batch as held_out_batch
+from ._scenarios import robust_ranges as robust_ranges
+from ._scenarios import training_batch as training_batch
+from ._space import DEFAULT_NAMES as DEFAULT_NAMES
+from ._space import EXTRA_NAMES as EXTRA_NAMES
+from ._space import MAX_LT as MAX_LT
+from ._space import Bound as Bound
+from ._space import Space as Space

@@ -1,0 +1,80 @@
+"""Evaluation of tuned gains for reports: J, RMSE, RMSV, e_p, e_f on one scenario or a batch
+(mean and worst over the non-diverged scenarios, divergences counted), and the step-size
+check (the same gains at T/2 and T/4: tuning must not exploit the discretisation)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+import flexjax as fj
+
+from ._objective import _batched
+from ._space import Space
+
+REPORT_METRICS = ("rmse", "rmsv_V", "e_p_deg", "e_f_N", "f_steady_N", "u_max_V")
+
+
+def _metrics_numpy(result: fj.Result) -> dict:
+    return {
+        k: np.atleast_1d(np.asarray(v, dtype=float)) for k, v in result.metrics._asdict().items()
+    }
+
+
+def evaluate(
+    space: Space, z, params: fj.Params, config: fj.Config, weight: float = 1.0, band: float = 0.02
+) -> dict:
+    """Metrics of the gains ``z`` on ``params`` (one scenario, or a batch: 1-D leaves).
+
+    One scenario: ``{J, rmse, rmsv_V, e_p_deg, e_f_N, f_steady_N, u_max_V, status}``.
+    A batch: the same keys for the mean over non-diverged scenarios, ``<key>_worst`` for the
+    worst, plus ``n``, ``n_diverged`` and ``fraction_regulating`` (steady force within
+    ``band`` of F_d, flexjax.summarize).
+    """
+    tuned = space.apply(np.asarray(z, dtype=np.float64), params)
+    batched = _batched(tuned)
+    if batched:
+        result = fj.simulate_batch(tuned, config)
+    else:
+        result = fj.simulate(tuned, config, series=False)
+    m = _metrics_numpy(result)
+    cost = m["rmse"] + weight * m["rmsv_V"]
+    valid = m["status"] != fj.DIVERGED
+    if not batched:
+        out = {"J": float(cost[0]), **{k: float(m[k][0]) for k in REPORT_METRICS}}
+        out["status"] = fj.status_name(m["status"][0])
+        return out
+    stats = fj.summarize(result.metrics, F_d=np.asarray(tuned.impedance.F_d), band=band)
+    out = {
+        "n": int(cost.size),
+        "n_diverged": stats["n_diverged"],
+        "fraction_regulating": stats["fraction_regulating"],
+    }
+    for key, values in (("J", cost), *((k, m[k]) for k in REPORT_METRICS)):
+        v = values[valid]
+        out[key] = float(np.mean(v)) if v.size else math.nan
+        out[f"{key}_worst"] = float(np.max(v)) if v.size else math.nan
+    return out
+
+
+def step_check(
+    space: Space, z, params: fj.Params, config: fj.Config, factors=(1, 2, 4), weight: float = 1.0
+) -> dict:
+    """J of the gains ``z`` at the steps T/f for f in ``factors`` (history scaled to the same
+    time span). Returns ``{"T": J, "T/2": J, ..., "max_rel_change": float}``."""
+    out = {}
+    for f in factors:
+        hist = None if config.history_length is None else config.history_length * f
+        cfg = config.replace(dt=config.dt / f, history_length=hist)
+        r = evaluate(space, z, params, cfg, weight)
+        out["T" if f == 1 else f"T/{f}"] = r["J"]
+    ref = out["T"] if "T" in out else next(iter(out.values()))
+    out["max_rel_change"] = max(abs(v - ref) / abs(ref) for v in list(out.values()))
+    return out
+
+
+def series_of(space: Space, z, params: fj.Params, config: fj.Config) -> dict:
+    """Time series (NumPy float64) of one scenario with the gains ``z``."""
+    result = fj.simulate(space.apply(np.asarray(z, dtype=np.float64), params), config)
+    return {k: np.asarray(v, dtype=np.float64) for k, v in result.series._asdict().items()}
