@@ -21,6 +21,11 @@ per-step overhead of the scan, so the 6 tangents of forward mode ride almost fre
 arithmetic dominates and forward mode costs about 1 + 6 x 1.3 primals. Reverse mode pays for the
 recomputation of every checkpointed block and for the transposed GL products.
 
+Timings depend on the load of the shared machine: ``measure_cost`` at load average ~6 gave forward
+3.9x / 6.3x and reverse 10.3x / 6.5x (one scenario, N_h = 1000 / full memory) and forward 5.5x
+(8 scenarios); XLA's temporary memory is load-independent (forward 14 MB / 117 MB, reverse 23 MB /
+72 MB, primal 2.4 MB / 17 MB). Forward mode was never slower than reverse mode.
+
 The constants are fixed (not re-measured per run) so that budgets, and therefore the baselines'
 results, are deterministic. A value of J (primal) costs n simulations; an L-BFGS line-search
 step costs one gradient.
