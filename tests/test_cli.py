@@ -80,9 +80,9 @@ def test_fig7_writes_png_and_npz(tmp_path):
     assert cli.main(["fig7", "--out", str(out), "--surfaces", "pd", "pid"]) == 0
     assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert out.stat().st_size > 20_000
-    data = np.load(out.with_suffix(".npz"))
-    assert list(data["surfaces"]) == ["pd", "pid"]
-    assert data["t"].shape == data["pd__F_e_N"].shape == (10_001,)
+    with np.load(out.with_suffix(".npz")) as data:  # closed: no unraisable ResourceWarning
+        assert list(data["surfaces"]) == ["pd", "pid"]
+        assert data["t"].shape == data["pd__F_e_N"].shape == (10_001,)
     assert not list(tmp_path.glob("figs/.*.tmp"))  # atomic writes leave no temporary file
 
 
