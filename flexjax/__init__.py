@@ -1,12 +1,20 @@
 """flexjax: differentiable, vectorised simulation of fractional-order sliding-mode
 impedance control of a single-link flexible arm (the closed loop of Fig. 3)."""
 
+from ._batch import BatchProgram as BatchProgram
 from ._batch import batch_axes as batch_axes
+from ._batch import compile_batch as compile_batch
 from ._batch import simulate_batch as simulate_batch
 from ._batch import simulate_vmap as simulate_vmap
 from ._config import SURFACES as SURFACES
 from ._config import Config as Config
 from ._devices import use_host_devices as use_host_devices
+from ._files import atomic_path as atomic_path
+from ._files import json_ready as json_ready
+from ._files import save_npz_atomic as save_npz_atomic
+from ._files import write_json_atomic as write_json_atomic
+from ._files import write_text_atomic as write_text_atomic
+from ._fingerprint import fingerprint as fingerprint
 from ._fractional import GrunwaldLetnikov as GrunwaldLetnikov
 from ._fractional import gl_derivative as gl_derivative
 from ._fractional import gl_weights as gl_weights
@@ -15,7 +23,6 @@ from ._io import config_to_dict as config_to_dict
 from ._io import load_json as load_json
 from ._io import params_from_dict as params_from_dict
 from ._io import params_to_dict as params_to_dict
-from ._io import write_json_atomic as write_json_atomic
 from ._metrics import DIVERGED as DIVERGED
 from ._metrics import OK as OK
 from ._metrics import SATURATED as SATURATED

@@ -4,9 +4,8 @@ memory, with the batch axis sharded over all local devices."""
 from __future__ import annotations
 
 import functools
-import hashlib
 import os
-import tempfile
+import time
 
 import jax
 import jax.numpy as jnp
@@ -14,6 +13,8 @@ import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from ._config import Config
+from ._files import save_npz_atomic
+from ._fingerprint import fingerprint
 from ._params import Params
 from ._progress import Progress
 from ._scenarios import Batch
@@ -81,27 +82,16 @@ def _shard(params: Params, axes_key, devices):
 
 def _fingerprint(params: Params, config: Config, series: bool, chunk_size: int) -> str:
     """What a checkpoint's chunks depend on: every parameter value, the config, the layout."""
-    digest = hashlib.sha256(repr((config, series, chunk_size)).encode())
-    for leaf in jax.tree_util.tree_leaves(params):
-        arr = np.asarray(leaf, dtype=np.float64)
-        digest.update(repr(arr.shape).encode())
-        digest.update(arr.tobytes())
-    return digest.hexdigest()
+    return fingerprint("simulate_batch", params, config, series, chunk_size)
 
 
 def _save_chunks(path, chunks, fingerprint):
-    """Write finished chunks atomically (temporary file + rename)."""
+    """Write finished chunks atomically."""
     flat = {"fingerprint": np.array(fingerprint)}
     for i, chunk in enumerate(chunks):
         for j, leaf in enumerate(jax.tree_util.tree_leaves(chunk)):
             flat[f"c{i}_{j}"] = leaf
-    directory = os.path.dirname(os.path.abspath(path))
-    os.makedirs(directory, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=directory, suffix=".npz.tmp")
-    os.close(fd)
-    with open(tmp, "wb") as f:
-        np.savez(f, n_chunks=len(chunks), **flat)
-    os.replace(tmp, path)
+    save_npz_atomic(path, n_chunks=len(chunks), **flat)
 
 
 def _load_chunks(path, template, fingerprint):
@@ -165,10 +155,10 @@ def simulate_batch(
     n_chunks = -(-size // chunk_size)
 
     chunks = []
-    fingerprint = _fingerprint(params, config, series, chunk_size) if checkpoint else ""
+    digest = _fingerprint(params, config, series, chunk_size) if checkpoint else ""
     if checkpoint and os.path.exists(checkpoint):
         template = jax.eval_shape(fn, _take(params, axes_key, np.zeros(chunk_size, int)))
-        chunks = _load_chunks(checkpoint, template, fingerprint)[:n_chunks]
+        chunks = _load_chunks(checkpoint, template, digest)[:n_chunks]
     with Progress(n_chunks, "simulate_batch", enabled=progress) as bar:
         bar.update(len(chunks), "(from checkpoint)" if chunks else "")
         for c in range(len(chunks), n_chunks):
@@ -178,7 +168,7 @@ def simulate_batch(
             out = jax.device_get(fn(part))
             chunks.append(out)
             if checkpoint:
-                _save_chunks(checkpoint, chunks, fingerprint)
+                _save_chunks(checkpoint, chunks, digest)
             bar.update(1, f"{min((c + 1) * chunk_size, size)}/{size} scenarios")
     result = jax.tree.map(lambda *xs: np.concatenate(xs, axis=0)[:size], *chunks)
     return result
@@ -196,3 +186,64 @@ def simulate_vmap(params: Params, config: Config | None = None, *, series: bool 
     _, axes_key, _ = batch_axes(params)
     treedef = jax.tree_util.tree_structure(params)
     return _compiled(axes_key, treedef, config, series)(params)
+
+
+class BatchProgram:
+    """A batch of ``chunk_size`` scenarios compiled ahead of time for one configuration.
+
+    Made by :func:`compile_batch`. ``place(params)`` takes (and pads) ``chunk_size``
+    scenarios of a batch and puts them on the devices as :func:`simulate_batch` does;
+    calling the program runs the compiled executable on them (device arrays, not fetched).
+    ``trace_s`` and ``compile_s`` are the measured lowering and compile times; ``compiled``
+    is JAX's compiled object (``as_text()``, ``cost_analysis()``).
+    """
+
+    def __init__(self, params: Params, config: Config, chunk_size: int, series: bool, devices):
+        _, self.axes_key, _ = batch_axes(params)
+        self.treedef = jax.tree_util.tree_structure(params)
+        self.config, self.chunk_size, self.series = config, chunk_size, series
+        self.devices = devices
+        self.function = _compiled(self.axes_key, self.treedef, config, series)
+        start = time.perf_counter()
+        lowered = self.function.lower(self.place(params))
+        traced = time.perf_counter()
+        self.compiled = lowered.compile()
+        self.trace_s, self.compile_s = traced - start, time.perf_counter() - traced
+
+    def place(self, params: Params, start: int = 0) -> Params:
+        """Scenarios ``start, ..., start + chunk_size - 1`` of ``params`` on the devices
+        (indices past the end repeat the last scenario)."""
+        _, _, size = batch_axes(params)
+        index = np.minimum(np.arange(start, start + self.chunk_size), size - 1)
+        return _shard(_take(params, self.axes_key, index), self.axes_key, self.devices)
+
+    def __call__(self, placed: Params) -> Result:
+        return self.compiled(placed)
+
+
+def compile_batch(
+    batch: Batch | Params,
+    config: Config | None = None,
+    *,
+    chunk_size: int,
+    series: bool = False,
+    devices=None,
+) -> BatchProgram:
+    """Compile the batched closed loop ahead of time for chunks of ``chunk_size`` scenarios.
+
+    ``batch`` fixes which leaves are batched (its values are only used as the example
+    arguments of the compile); ``devices`` defaults to all local devices, and ``chunk_size``
+    is rounded up to a multiple of their number. The executable is the one
+    :func:`simulate_batch` runs for the same configuration and chunk size.
+    """
+    config = Config() if config is None else config
+    params = batch.params if isinstance(batch, Batch) else batch
+    if not isinstance(params, Params):
+        raise ValueError(f"batch = {batch!r} must be a flexjax.Batch or flexjax.Params")
+    check_dtype(config)
+    integer = isinstance(chunk_size, (int, np.integer)) and not isinstance(chunk_size, bool)
+    if not integer or chunk_size < 1:
+        raise ValueError(f"chunk_size = {chunk_size!r}; allowed: an integer >= 1")
+    devices = list(jax.local_devices() if devices is None else devices)
+    chunk_size = -(-int(chunk_size) // len(devices)) * len(devices)
+    return BatchProgram(params, config, chunk_size, series, devices)

@@ -4,9 +4,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import math
-import os
-import tempfile
 
 import numpy as np
 
@@ -106,34 +103,3 @@ def load_json(path: str) -> tuple[Params, Config]:
     if unknown:
         raise ValueError(f"{path}: unknown key(s) {sorted(unknown)}; allowed: ['config', 'params']")
     return params_from_dict(data.get("params", {})), config_from_dict(data.get("config", {}))
-
-
-def _clean(obj):
-    """JSON-safe: NumPy scalars/arrays to Python, non-finite floats to None."""
-    if isinstance(obj, dict):
-        return {str(k): _clean(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_clean(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return _clean(obj.tolist())
-    if isinstance(obj, np.generic):
-        obj = obj.item()
-    if isinstance(obj, float) and not math.isfinite(obj):
-        return None
-    return obj
-
-
-def write_json_atomic(path: str, data) -> None:
-    """Write JSON through a temporary file and ``os.replace``: never a half-written file."""
-    directory = os.path.dirname(os.path.abspath(path))
-    os.makedirs(directory, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=directory, prefix=".tmp-", suffix=".json")
-    try:
-        with os.fdopen(fd, "w") as f:
-            json.dump(_clean(data), f, indent=2)
-            f.write("\n")
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.remove(tmp)
-        raise
