@@ -14,7 +14,7 @@ Five tables, each row of tables 1 and 3 in a fresh process (a clean peak RSS):
    steps/s, peak RSS (``ru_maxrss``), x NumPy, and what the compiled step body holds
    (kernels per step: fusions, dots and copies XLA launches per sample; transcendental
    operations per scenario and sample).
-2. The NumPy reference loop (``tests/reference.py``, float64), one scenario per surface and
+2. The NumPy reference loop (``experiments/reference.py``, float64), one scenario per surface and
    history, timed in the same run; table 1's x NumPy is that time x batch / run.
 3. Gradients of a robust cost: J = mean over 64 scenarios (seed 0: k_e 10-1000 N/m and v_e
    0.1-10 N s/m log-uniform, payload m and viscous friction v +-25 %, Coulomb friction
@@ -863,7 +863,7 @@ def format_suite(result: dict) -> str:
     ]
     lines += [
         "",
-        "2. NumPy reference loop (tests/reference.py, float64, one scenario; timed before and "
+        "2. NumPy reference loop (experiments/reference.py, float64, one scenario; timed before and "
         "after the throughput rows, best of both, x NumPy = best x batch / run)",
     ]
     ref_cols = (

@@ -13,7 +13,7 @@ drawn as in ``flexjax robustness`` (k_e, v_e, m, v, Gamma_c):
 * memory: each row runs in a fresh process; peak RSS is that process's ``ru_maxrss``
   (JAX import, compile and run), RSS delta is the peak minus the high-water mark just
   before lowering; on an accelerator also the device's ``peak_bytes_in_use``;
-* NumPy: ONE run of the float64 reference loop (``tests/reference.py``, same surface)
+* NumPy: ONE run of the float64 reference loop (``experiments/reference.py``, same surface)
   timed once and multiplied by the batch size (the reference has no batch axis).
 
 ``--dtype``, ``--history``, ``--fractional``, ``--horizon`` and ``--devices`` change the
@@ -60,7 +60,7 @@ METHOD = (
     "(ahead of time); run = best of up to N calls of the compiled executable with "
     "block_until_ready; memory: peak RSS (ru_maxrss) of a fresh process per row and its "
     "growth from just before lowering; device peak_bytes_in_use where the device reports "
-    "it; NumPy = one run of tests/reference.py (float64) x batch size"
+    "it; NumPy = one run of experiments/reference.py (float64) x batch size"
 )
 
 

@@ -9,7 +9,7 @@ For each surface, dtype (float64, float32) and Grunwald-Letnikov history (full m
 * run: best of ``--repeats`` calls of the compiled executable, each ended by
   ``block_until_ready``;
 
-beside the best time of the NumPy reference loop (``tests/reference.py``, float64, same
+beside the best time of the NumPy reference loop (``experiments/reference.py``, float64, same
 surface and history) and the difference of RMSE between the two. Run::
 
     python -m experiments.bench_core [--json results/bench_core.json]
@@ -32,7 +32,6 @@ import flexjax as fj
 
 from .common import SURFACES, enable_x64, write_json
 
-TESTS_DIR = Path(__file__).resolve().parents[1] / "tests"
 HISTORY_SURFACES = ("pd_mu", "pi_lambda_d_mu")  # surfaces with a GL history (D^mu, D^-lambda)
 DTYPES = ("float64", "float32")
 HISTORIES = (None, 1000)
@@ -40,7 +39,7 @@ BATCH = 1
 METHOD = (
     "trace = jax.jit(f).lower(params) wall time; compile = .compile() wall time (ahead of "
     "time, XLA only); run = best of N calls of the compiled executable with "
-    "block_until_ready; numpy = best of N' runs of tests/reference.py (float64)"
+    "block_until_ready; numpy = best of N' runs of experiments/reference.py (float64)"
 )
 
 
@@ -54,16 +53,10 @@ def _best(fn: Callable[[], object], repeats: int) -> tuple[float, object]:
 
 
 def _reference():
-    """(simulate_reference, metrics_reference, params_to_dict) or None without tests/."""
-    if not (TESTS_DIR / "reference.py").exists():
-        return None
-    sys.path.insert(0, str(TESTS_DIR))
-    try:
-        from helpers import params_to_dict
-        from reference import metrics_reference, simulate_reference
-    finally:
-        sys.path.remove(str(TESTS_DIR))
-    return simulate_reference, metrics_reference, params_to_dict
+    """(simulate_reference, metrics_reference, params_to_dict) of the NumPy reference loop."""
+    from .reference import metrics_reference, simulate_reference
+
+    return simulate_reference, metrics_reference, fj.params_to_dict
 
 
 def bench_jax(params: fj.Params, config: fj.Config, repeats: int) -> dict:

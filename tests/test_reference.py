@@ -1,9 +1,9 @@
-"""The JAX scan against the independent NumPy reference loop (tests/reference.py)."""
+"""The JAX scan against the independent NumPy reference loop (experiments/reference.py)."""
 
 import numpy as np
 import pytest
 from helpers import params_to_dict, rel_err, with_gravity
-from reference import metrics_reference, simulate_reference
+from experiments.reference import metrics_reference, simulate_reference
 
 import flexjax as fj
 
