@@ -46,3 +46,24 @@ def save_figure(fig, out: str | Path) -> Path:
         fig.savefig(tmp, format="png", dpi=DPI)
     plt.close(fig)
     return out
+
+
+# Colour (Okabe-Ito) and line style per built-in surface; other surfaces cycle through more.
+SURFACE_COLOR = {"pd": "#0072B2", "pid": "#E69F00", "pd_mu": "#009E73", "pi_lambda_d_mu": "#CC79A7"}
+SURFACE_LINE = {"pd": "-", "pid": "--", "pd_mu": "-.", "pi_lambda_d_mu": (0, (1.2, 1.2))}
+_MORE_COLORS = ("#D55E00", "#56B4E9", "#F0E442", "#000000")
+_MORE_LINES = ((0, (5, 1.5, 1, 1.5)), (0, (3, 1)), ":", "-")
+
+
+def surface_color(name: str) -> str:
+    """The colour of a surface in every figure."""
+    if name in SURFACE_COLOR:
+        return SURFACE_COLOR[name]
+    return _MORE_COLORS[sum(map(ord, name)) % len(_MORE_COLORS)]
+
+
+def surface_line(name: str):
+    """The line style of a surface in every figure."""
+    if name in SURFACE_LINE:
+        return SURFACE_LINE[name]
+    return _MORE_LINES[sum(map(ord, name)) % len(_MORE_LINES)]
