@@ -29,6 +29,24 @@ import numpy as np
 
 SURFACES = ("pd", "pid", "pd_mu", "pi_lambda_d_mu")
 
+# The series of :func:`simulate_reference`, one value per sample (``contact`` is bool).
+SERIES = (
+    "t",
+    "theta_d",
+    "theta_r",
+    "theta_l",
+    "theta_t",
+    "theta_t_hat",
+    "F_e",
+    "F_e_hat",
+    "Gamma_l",
+    "u",
+    "V",
+    "sigma",
+    "delta_hat",
+    "contact",
+)
+
 _DEG = math.pi / 180.0
 
 
@@ -194,9 +212,9 @@ def simulate_reference(
 
     Returns
     -------
-    dict of float64 arrays (``contact`` is bool) of length ``n_steps + 1``: t, theta_d,
-    theta_r, theta_l, theta_t, theta_t_hat, F_e, F_e_hat, Gamma_l, u, V, sigma, delta_hat,
-    contact.
+    dict of float64 arrays (``contact`` is bool) of length ``n_steps + 1``, keyed by the
+    names of ``SERIES``: t, theta_d, theta_r, theta_l, theta_t, theta_t_hat, F_e, F_e_hat,
+    Gamma_l, u, V, sigma, delta_hat, contact.
     """
     if surface not in SURFACES:
         raise ValueError(f"unknown surface {surface!r}; expected one of {SURFACES}")
@@ -255,25 +273,7 @@ def simulate_reference(
     ed_hist = np.zeros(n_samples)
 
     # --- outputs --------------------------------------------------------------------------------
-    out = {
-        key: np.zeros(n_samples)
-        for key in (
-            "t",
-            "theta_d",
-            "theta_r",
-            "theta_l",
-            "theta_t",
-            "theta_t_hat",
-            "F_e",
-            "F_e_hat",
-            "Gamma_l",
-            "u",
-            "V",
-            "sigma",
-            "delta_hat",
-        )
-    }
-    out["contact"] = np.zeros(n_samples, dtype=bool)
+    out = {key: np.zeros(n_samples, dtype=bool if key == "contact" else float) for key in SERIES}
 
     # --- states ---------------------------------------------------------------------------------
     x = (0.0, 0.0, 0.0, 0.0)  # θ_l, θ̇_l, θ_t, θ̇_t
@@ -366,20 +366,10 @@ def simulate_reference(
         V = min(max(u, -v_sat), v_sat)
 
         # ---- record ------------------------------------------------------------------------
-        out["t"][k] = t
-        out["theta_d"][k] = th_d
-        out["theta_r"][k] = th_r
-        out["theta_l"][k] = th_l
-        out["theta_t"][k] = th_t
-        out["theta_t_hat"][k] = th_t_hat
-        out["F_e"][k] = environment_force(th_t, dth_t, plant, env)
-        out["F_e_hat"][k] = F_e_hat
-        out["Gamma_l"][k] = gamma_l
-        out["u"][k] = u
-        out["V"][k] = V
-        out["sigma"][k] = sigma
-        out["delta_hat"][k] = delta_hat
-        out["contact"][k] = contact
+        F_e = environment_force(th_t, dth_t, plant, env)
+        values = (t, th_d, th_r, th_l, th_t, th_t_hat, F_e, F_e_hat, gamma_l, u, V, sigma)
+        for key, value in zip(SERIES, (*values, delta_hat, contact), strict=True):
+            out[key][k] = value
 
         if k == n_steps:
             break  # the advance after the last sample is discarded

@@ -6,7 +6,6 @@ from ._batch import batch_axes as batch_axes
 from ._batch import compile_batch as compile_batch
 from ._batch import simulate_batch as simulate_batch
 from ._batch import simulate_vmap as simulate_vmap
-from ._config import SURFACES as SURFACES
 from ._config import Config as Config
 from ._devices import use_host_devices as use_host_devices
 from ._files import atomic_path as atomic_path
@@ -28,6 +27,10 @@ from ._metrics import OK as OK
 from ._metrics import SATURATED as SATURATED
 from ._metrics import Metrics as Metrics
 from ._metrics import status_name as status_name
+from ._operator import FractionalOperator as FractionalOperator
+from ._operators import get_operator as get_operator
+from ._operators import operator_names as operator_names
+from ._operators import register_operator as register_operator
 from ._oustaloup import Oustaloup as Oustaloup
 from ._oustaloup import oustaloup_response as oustaloup_response
 from ._params import Band as Band
@@ -49,6 +52,12 @@ from ._simulate import Series as Series
 from ._simulate import simulate as simulate
 from ._soe import SumOfExponentials as SumOfExponentials
 from ._summary import summarize as summarize
+from ._surfaces import SURFACES as SURFACES
+from ._surfaces import Surface as Surface
+from ._surfaces import SurfaceTerms as SurfaceTerms
+from ._surfaces import get_surface as get_surface
+from ._surfaces import register_surface as register_surface
+from ._surfaces import surface_names as surface_names
 from ._trajectory import desired_trajectory as desired_trajectory
 
 __version__ = "0.1.0"

@@ -5,8 +5,9 @@ from __future__ import annotations
 import dataclasses
 import math
 
-SURFACES = ("pd", "pid", "pd_mu", "pi_lambda_d_mu")
-FRACTIONAL_METHODS = ("gl", "soe", "oustaloup")
+from ._operators import get_operator, operator_names
+from ._surfaces import surface_names
+
 ANGLE_CHOICES = ("load", "tip")
 DTYPES = ("float64", "float32")
 
@@ -20,8 +21,8 @@ class Config:
     """Static choices of a run (hashable; changing one recompiles).
 
     Attributes:
-        surface: sliding surface, "pd" (A.4), "pid" (A.1), "pd_mu" (A.7) or
-            "pi_lambda_d_mu" (27).
+        surface: sliding surface, "pd" (A.4), "pid" (A.1), "pd_mu" (A.7),
+            "pi_lambda_d_mu" (27) or any name given to ``flexjax.register_surface``.
         observer: disturbance observer (38)-(40) on; off is the conventional SMC of 6.5.
         dt: step T in s (RK4 step of the plant, controller sample time).
         horizon: t_f in s; must be a whole number of steps.
@@ -30,8 +31,8 @@ class Config:
         fractional: fractional-operator method: "gl" (Grunwald-Letnikov over the history,
             the default), "soe" (the same full-memory GL sums, O(1) per step: an exact window
             of recent samples plus a sum of exponentials for the older weights, accurate to
-            ~1e-10) or "oustaloup" (the CRONE recursive filter the paper simulated, band
-            ``Params.band``).
+            ~1e-10), "oustaloup" (the CRONE recursive filter the paper simulated, band
+            ``Params.band``) or any name given to ``flexjax.register_operator``.
         oustaloup_order: N of the Oustaloup filter (2N + 1 poles and zeros).
         dtype: "float64" (needs jax_enable_x64) or "float32".
         impedance_angle: angle of the hypothetical contact angle (19): "load" (SPEC) or "tip".
@@ -73,10 +74,10 @@ class Config:
     remat: bool = True
 
     def __post_init__(self):
-        if self.surface not in SURFACES:
-            _fail("surface", self.surface, f"one of {list(SURFACES)}")
-        if self.fractional not in FRACTIONAL_METHODS:
-            _fail("fractional", self.fractional, f"one of {list(FRACTIONAL_METHODS)}")
+        if self.surface not in surface_names():
+            _fail("surface", self.surface, f"one of {list(surface_names())}")
+        if self.fractional not in operator_names():
+            _fail("fractional", self.fractional, f"one of {list(operator_names())}")
         if not isinstance(self.observer, bool):
             _fail("observer", self.observer, "True or False")
         for name in ("impedance_angle", "surface_angle"):
@@ -122,11 +123,13 @@ class Config:
                 _fail("history_length", hist, f"None or an integer in [1, {n_samples}]")
             if not 1 <= hist <= n_samples:
                 _fail("history_length", hist, f"None or an integer in [1, {n_samples}] samples")
-        if self.fractional == "soe" and hist is not None and hist < n_samples:
+        full_memory_only = get_operator(self.fractional).full_memory_only
+        if full_memory_only and hist is not None and hist < n_samples:
             _fail(
                 "history_length",
                 hist,
-                "None (full memory) with fractional='soe'; short memory needs fractional='gl'",
+                f"None (full memory) with fractional={self.fractional!r}; short memory needs "
+                "fractional='gl'",
             )
         for name in ("t_c", "t_p", "t_steady"):
             value = getattr(self, name)

@@ -11,7 +11,7 @@ import jax
 import jax.numpy as jnp
 
 from ._params import Plant
-from ._plant import PlantState, link_damping
+from ._plant import PlantState, coupling_torque, link_damping
 
 
 class Estimate(NamedTuple):
@@ -23,18 +23,22 @@ class Estimate(NamedTuple):
     force: jnp.ndarray  # F_e hat, N (17)
 
 
-def estimate(true_plant: Plant, nominal: Plant, state: PlantState, accel: PlantState) -> Estimate:
+def estimate(
+    true_plant: Plant, nominal: Plant, state: PlantState, accel: PlantState, torque=None
+) -> Estimate:
     """theta_t hat = theta_l - Gamma_l / K1 (16) and F_e hat of (17).
 
     ``accel`` is the plant right-hand side at the current state and the previous held
     voltage, so the rates of the measured Gamma_l are exact (true K1, K3); everything the
-    controller assumes (K1, m, l, c_d, alpha, g) is nominal.
+    controller assumes (K1, m, l, c_d, alpha, g) is nominal. ``torque``: the measured
+    Gamma_l (7) at ``state``, when already known.
     """
     p = true_plant
     deflection = state.theta_l - state.theta_t
     deflection_rate = state.theta_l_rate - state.theta_t_rate
     deflection_accel = accel.theta_l_rate - accel.theta_t_rate
-    torque = p.K1 * deflection + p.K3 * deflection**3
+    if torque is None:
+        torque = coupling_torque(p, deflection)
     stiffness = p.K1 + 3.0 * p.K3 * deflection**2
     torque_rate = stiffness * deflection_rate
     torque_accel = stiffness * deflection_accel + 6.0 * p.K3 * deflection * deflection_rate**2

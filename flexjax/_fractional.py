@@ -5,15 +5,17 @@ w_0 = 1, w_j = w_{j-1} (1 - (alpha+1)/j); f = 0 before t = 0. alpha < 0 is an in
 alpha = 0 the identity, alpha = 1 the backward difference. The weights are
 differentiable in alpha.
 
-One history (a ring buffer of N_h samples) serves every order applied to the same
-signal: the sum is one product of the buffer with a slice of the doubled, reversed
-weight matrix, so nothing of length N_h is copied per step.
+One history serves every order applied to the same signal; ``GrunwaldLetnikov`` (the
+``FractionalOperator`` of ``Config(fractional="gl")``) computes the sums a block of
+samples at a time.
 """
 
 from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+
+from ._operator import FractionalOperator
 
 
 def gl_weights(order, n: int, dtype=None):
@@ -37,33 +39,8 @@ def gl_derivative(samples, order, dt, n_history=None):
     return dt ** (-jnp.asarray(order, samples.dtype)) * (matrix @ samples)
 
 
-class GrunwaldLetnikov:
-    """Several GL orders applied to one signal, through one ring-buffer history.
-
-    ``init()`` gives the empty history; ``step(history, sample, k)`` stores the sample of
-    step ``k`` and returns the new history and the values of all orders at t_k.
-    """
-
-    def __init__(self, orders, n_history: int, dt, dtype):
-        self.n_history = n_history
-        self.dtype = dtype
-        cols = [gl_weights(a, n_history, dtype) * jnp.asarray(dt, dtype) ** (-a) for a in orders]
-        reversed_weights = jnp.stack(cols, axis=-1)[::-1]
-        self.doubled = jnp.concatenate([reversed_weights, reversed_weights], axis=0)
-
-    def init(self):
-        return jnp.zeros((self.n_history,), self.dtype)
-
-    def step(self, history, sample, k):
-        position = k % self.n_history
-        history = jax.lax.dynamic_update_index_in_dim(history, sample, position, 0)
-        start = self.n_history - 1 - position
-        window = jax.lax.dynamic_slice_in_dim(self.doubled, start, self.n_history, 0)
-        return history, history @ window
-
-
-class BlockedGrunwaldLetnikov:
-    """The same GL sums, computed a block of B samples at a time (exact, fast).
+class GrunwaldLetnikov(FractionalOperator):
+    """Several GL orders of one signal, a block of B samples at a time (exact, fast).
 
     For the samples of a block starting at s, the part of the sum over samples older than
     s is known when the block starts: it is one product of a constant (B x (N_h - 1))
@@ -95,6 +72,7 @@ class BlockedGrunwaldLetnikov:
         )  # (B, B, n_ops)
 
     def init(self):
+        """Zero history, zero old part, empty block."""
         history = jnp.zeros((self.n_total + self.n_old,), self.dtype)  # reversed, zero-padded
         return (
             history,
@@ -103,6 +81,7 @@ class BlockedGrunwaldLetnikov:
         )
 
     def begin_block(self, state, start):
+        """The part of every sum of the block over the samples before ``start``."""
         history, _, _ = state
         recent_first = jax.lax.dynamic_slice_in_dim(history, self.n_total - start, self.n_old)
         old = (self.slab @ recent_first).reshape(self.n_ops, self.block).T

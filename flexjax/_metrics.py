@@ -46,28 +46,46 @@ class Metrics(NamedTuple):
 
 
 def init_sums(dtype) -> MetricSums:
+    """The sums before the first sample (no contact yet: first_contact = -1)."""
     zero = jnp.zeros((), dtype)
     return MetricSums(
-        zero, zero, zero, zero, jnp.array(-1, jnp.int32), zero, jnp.array(0, jnp.int32)
+        position_sq=zero,
+        force_sq=zero,
+        voltage_sq=zero,
+        steady_force=zero,
+        first_contact=jnp.array(-1, jnp.int32),
+        u_max=zero,
+        n_saturated=jnp.array(0, jnp.int32),
     )
 
 
 def accumulate(
-    sums: MetricSums, active, k, windows, position_error_deg, force_error, u, force, contact, v_sat
+    sums: MetricSums,
+    *,
+    active,
+    k,
+    windows,
+    position_error_deg,
+    force_error,
+    u,
+    force,
+    contact,
+    v_sat,
 ) -> MetricSums:
     """Add sample k (if ``active``); ``windows`` = (last index of e_p, first of e_f, first of
     the steady window)."""
     k_c, k_p, k_s = windows
     zero = jnp.zeros_like(u)
     in_contact = contact > 0.5
+    first = (sums.first_contact < 0) & in_contact
     new = MetricSums(
-        sums.position_sq + jnp.where(k <= k_c, position_error_deg**2, zero),
-        sums.force_sq + jnp.where(k >= k_p, force_error**2, zero),
-        sums.voltage_sq + u**2,
-        sums.steady_force + jnp.where(k >= k_s, force, zero),
-        jnp.where((sums.first_contact < 0) & in_contact, k.astype(jnp.int32), sums.first_contact),
-        jnp.maximum(sums.u_max, jnp.abs(u)),
-        sums.n_saturated + (jnp.abs(u) > v_sat).astype(jnp.int32),
+        position_sq=sums.position_sq + jnp.where(k <= k_c, position_error_deg**2, zero),
+        force_sq=sums.force_sq + jnp.where(k >= k_p, force_error**2, zero),
+        voltage_sq=sums.voltage_sq + u**2,
+        steady_force=sums.steady_force + jnp.where(k >= k_s, force, zero),
+        first_contact=jnp.where(first, k.astype(jnp.int32), sums.first_contact),
+        u_max=jnp.maximum(sums.u_max, jnp.abs(u)),
+        n_saturated=sums.n_saturated + (jnp.abs(u) > v_sat).astype(jnp.int32),
     )
     return jax.tree.map(lambda a, b: jnp.where(active, a, b), new, sums)
 
@@ -82,13 +100,13 @@ def finalize(sums: MetricSums, dt, horizon, n_steady, diverged) -> Metrics:
     )
     status = jnp.where(diverged, DIVERGED, jnp.where(sums.n_saturated > 0, SATURATED, OK))
     return Metrics(
-        e_p,
-        e_f,
-        e_p + e_f,
-        jnp.sqrt(sums.voltage_sq * scale),
-        t_contact,
-        sums.steady_force / n_steady,
-        sums.u_max,
-        sums.n_saturated,
-        status.astype(jnp.int32),
+        e_p_deg=e_p,
+        e_f_N=e_f,
+        rmse=e_p + e_f,
+        rmsv_V=jnp.sqrt(sums.voltage_sq * scale),
+        t_contact_s=t_contact,
+        f_steady_N=sums.steady_force / n_steady,
+        u_max_V=sums.u_max,
+        n_saturated=sums.n_saturated,
+        status=status.astype(jnp.int32),
     )

@@ -15,6 +15,8 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
+from ._operator import FractionalOperator
+
 
 def oustaloup_zpk(alpha, omega_b, omega_h, order: int):
     """Zeros w'_k, poles w_k (rad/s, as positive numbers: s = -w) and gain w_h^alpha."""
@@ -49,9 +51,11 @@ def oustaloup_response(alpha, omega_b, omega_h, order: int, omega, dt=None):
     return gain * (1.0 + jnp.sum(residues[None, :] / (s[:, None] + poles[None, :]), axis=1))
 
 
-class Oustaloup:
-    """Oustaloup filters for several orders of one signal (same interface as the GL ops).
+class Oustaloup(FractionalOperator):
+    """Oustaloup filters for several orders of one signal (``Config(fractional="oustaloup")``).
 
+    A ``FractionalOperator`` with the options ``omega_b``, ``omega_h`` (the band, rad/s)
+    and ``order`` (N); in the loop they are ``Params.band`` and ``Config.oustaloup_order``.
     ``step(state, sample, k, offset)`` returns the approximations of D^alpha f(t_k).
     """
 
@@ -69,15 +73,29 @@ class Oustaloup:
         self.residues, self.gain = residues, gain
         self.n_modes = 2 * order + 1
 
+    @classmethod
+    def from_config(cls, orders, *, config, params, n_total, dtype, **options):
+        """The filters of band ``params.band`` and order ``config.oustaloup_order``."""
+        return super().from_config(
+            orders,
+            config=config,
+            params=params,
+            n_total=n_total,
+            dtype=dtype,
+            omega_b=params.band.omega_b,
+            omega_h=params.band.omega_h,
+            order=config.oustaloup_order,
+            **options,
+        )
+
     def init(self):
+        """Zero modes, zero previous sample and output."""
         n_ops = self.gain.shape[0]
         zeros = jnp.zeros((n_ops, self.n_modes), self.dtype)
         return zeros, jnp.zeros((), self.dtype), jnp.zeros((n_ops,), self.dtype)
 
-    def begin_block(self, state, start):
-        return state
-
     def step(self, state, sample, k, offset):
+        """One Tustin step of every mode; D^alpha f(t_k) for every order."""
         modes, previous_sample, previous_output = state
         modes = self.decay * modes + self.input_gain * (sample + previous_sample)
         output = self.gain * (sample + jnp.sum(self.residues * modes, axis=1))

@@ -81,20 +81,26 @@ def plant_rhs(
     stick_threshold,
     friction_width=0.0,
     contact_width=0.0,
+    *,
+    torque=None,
+    force=None,
 ):
     """Time derivative of the plant state at held voltage V, eqs. (4), (6) (SPEC reading).
 
     J n^2 theta_l'' = K n V - v n^2 theta_l' - n Gamma_coul - Gamma_l;
     m l^2 theta_t'' = Gamma_l - c_d cos(alpha delta) theta_t' - m g l cos theta_t - F_e l.
+    ``torque`` (Gamma_l, (7)) and ``force`` (F_e, (10)) at ``state``, when already known.
     """
     deflection = state.theta_l - state.theta_t
-    torque = coupling_torque(plant, deflection)
+    if torque is None:
+        torque = coupling_torque(plant, deflection)
     motor_rate = plant.n * state.theta_l_rate
     drive = motor_drive(plant, motor_rate, voltage, stick_threshold, friction_width)
     load_accel = (drive - plant.v * plant.n**2 * state.theta_l_rate - torque) / (
         plant.J * plant.n**2
     )
-    force = contact_force(plant, env, state.theta_t, state.theta_t_rate, contact_width)
+    if force is None:
+        force = contact_force(plant, env, state.theta_t, state.theta_t_rate, contact_width)
     tip_accel = (
         torque
         - link_damping(plant) * jnp.cos(plant.alpha * deflection) * state.theta_t_rate

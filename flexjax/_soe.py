@@ -53,7 +53,7 @@ than its derivative lose more to cancellation (t^2 at alpha = 1.9: ~1e-7).
 
 Full memory only: a short-memory history (w_j = 0 for j >= N_h) is not a sum of
 decaying exponentials and would need the samples of N_h steps back (O(N_h) state);
-use ``BlockedGrunwaldLetnikov`` for that.
+use ``GrunwaldLetnikov`` (``fractional="gl"``) for that.
 """
 
 from __future__ import annotations
@@ -67,6 +67,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ._fractional import gl_weights
+from ._operator import FractionalOperator
 
 ORDER_RANGE = (-1.0, 2.0)
 
@@ -205,16 +206,15 @@ def _check_orders(orders) -> None:
         if value.ndim != 0 or not np.isfinite(value) or not lo <= float(value) <= hi:
             raise ValueError(
                 f"SumOfExponentials order {a!r} is not supported; allowed: scalars in "
-                f"[{lo}, {hi}] (use BlockedGrunwaldLetnikov for other orders)"
+                f"[{lo}, {hi}] (use GrunwaldLetnikov for other orders)"
             )
 
 
-class SumOfExponentials:
+class SumOfExponentials(FractionalOperator):
     """Several full-memory GL orders of one signal, O(1) work and state per step.
 
-    The same interface as ``BlockedGrunwaldLetnikov``: ``init()``, ``begin_block(state,
-    start)`` (nothing to do: returns the state), ``step(state, sample, k, offset)`` ->
-    (state, values of all orders at t_k). ``block`` and ``offset`` are not used.
+    A ``FractionalOperator`` (``Config(fractional="soe")``): ``begin_block`` has nothing to
+    do; ``block`` and ``offset`` are not used.
 
     State: (ring buffer of the last ``window`` samples, one tail state per node).
     Per step: ``window + n_nodes`` products per order, ``n_nodes`` state updates.
@@ -224,6 +224,8 @@ class SumOfExponentials:
     With the defaults and N = 10,100: 42 nodes in float64, 32 in float32.
     Orders: -1 <= alpha <= 2 (module docstring). Lags are resolved up to n_total - 1.
     """
+
+    full_memory_only = True
 
     def __init__(self, orders, n_history: int, n_total: int, block: int, dt, dtype, **options):
         unknown = set(options) - set(_OPTIONS)
@@ -235,7 +237,7 @@ class SumOfExponentials:
             raise ValueError(
                 f"SumOfExponentials is full memory only: n_history = {n_history} is shorter than "
                 f"the run ({n_total} samples padded to blocks of {block}); allowed: n_history >= "
-                f"{n_total - block + 1} (full memory), or BlockedGrunwaldLetnikov for short memory"
+                f"{n_total - block + 1} (full memory), or GrunwaldLetnikov for short memory"
             )
         _check_orders(orders)
         name = jnp.dtype(dtype).name
@@ -264,10 +266,8 @@ class SumOfExponentials:
         )  # coefficients: (n_nodes, n_ops), T^-alpha included
 
     def init(self):
+        """Empty window, zero tail states."""
         return (jnp.zeros((self.window,), self.dtype), jnp.zeros((self.n_nodes,), self.dtype))
-
-    def begin_block(self, state, start):
-        return state
 
     def step(self, state, sample, k, offset=None):
         """Store the sample of step ``k``; the values of all orders at t_k, (n_ops,)."""

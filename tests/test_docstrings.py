@@ -26,7 +26,8 @@ def test_every_public_name_has_a_docstring(package):
 
 
 def test_block_modules_cite_the_paper_equations():
-    for name in ("_trajectory", "_plant", "_estimator", "_impedance", "_sliding", "_metrics"):
+    blocks = ("_trajectory", "_plant", "_estimator", "_impedance", "_sliding", "_metrics")
+    for name in (*blocks, "_surfaces", "_stages"):
         doc = importlib.import_module(f"flexjax.{name}").__doc__
         assert doc and "(" in doc and any(ch.isdigit() for ch in doc), name
     assert "(51)" in fj.desired_trajectory.__doc__

@@ -11,7 +11,6 @@ import pytest
 from scipy.special import gammaln, gammasgn, psi
 
 import flexjax as fj
-from flexjax._fractional import BlockedGrunwaldLetnikov
 
 NON_INTEGER = [-0.9, -0.1, 0.1, 0.5, 0.9]
 # eager associative_scan compiles each of its ~log2(n) levels separately: jit everything
@@ -146,9 +145,10 @@ def test_weight_gradient_in_order(alpha):
     np.testing.assert_allclose(fwd[1:], closed, rtol=1e-12, atol=1e-15)
 
 
-def drive(make_op, signal, block=None):
-    """Feed ``signal`` to the operator one sample at a time, as the scan of _simulate does
-    (the operator is built inside the same jit, so its weights are computed once)."""
+def drive(make_op, signal, block):
+    """Feed ``signal`` to the operator one sample at a time, as the scan of _simulate does:
+    ``begin_block`` at the first sample of each block of ``block`` samples (the operator is
+    built inside the same jit, so its weights are computed once)."""
 
     @jax.jit
     def run(signal):
@@ -157,8 +157,6 @@ def drive(make_op, signal, block=None):
 
         def body(state, xs):
             k, x = xs
-            if block is None:
-                return op.step(state, x, k)
             state = jax.lax.cond(k % block == 0, lambda s: op.begin_block(s, k), lambda s: s, state)
             return op.step(state, x, k, k % block)
 
@@ -172,37 +170,44 @@ ORDERS = [0.9, 0.1, -0.9, 1.0, 0.0]
 # direct sums and the operator do the same float64 sums in a different order: roundoff
 # ~ (number of terms) * eps * max|w_j f| * T^-a ~ 37 * 1.1e-16 * 5 * 1e3 ~ 2e-11 at the
 # worst (a = 1, T = 1e-3); 1e-10 absolute is 5x that and 1e-7 of the values (~1e3).
-RING_ATOL = 1e-10
+GL_ATOL = 1e-10
 
 
+@pytest.mark.parametrize("block", [len(SIGNAL), 1])
 @pytest.mark.parametrize("n_history", [50, 10, 1])
-def test_ring_buffer_equals_direct_sum(n_history):
+def test_step_equals_direct_sum(n_history, block):
     """GrunwaldLetnikov.step sample by sample == the literal sum, for every order at once,
-    with full memory (a history longer than the 37 samples) and short memory (10: the ring
-    wraps around 3 times; 1: only the current sample)."""
+    with full memory (a history longer than the 37 samples) and short memory (10: the
+    history is 3 times shorter than the run; 1: only the current sample); one block (every
+    sum inside the block) and blocks of one sample (every sum but w_0 f_k from before it)."""
     dt = 1e-3
-    got = drive(lambda: fj.GrunwaldLetnikov(ORDERS, n_history, dt, jnp.float64), SIGNAL)
+    n_total = len(SIGNAL)
+    got = drive(
+        lambda: fj.GrunwaldLetnikov(ORDERS, n_history, n_total, block, dt, jnp.float64),
+        SIGNAL,
+        block,
+    )
     assert got.shape == (len(SIGNAL), len(ORDERS))
     for i, alpha in enumerate(ORDERS):
         want = direct_sum(SIGNAL, alpha, dt, n_history)
-        np.testing.assert_allclose(got[:, i], want, rtol=0, atol=RING_ATOL)
+        np.testing.assert_allclose(got[:, i], want, rtol=0, atol=GL_ATOL)
         # the whole-signal reference form agrees as well
         ref = np.asarray(gl_derivative_jit(jnp.asarray(SIGNAL), alpha, dt, n_history))
-        np.testing.assert_allclose(ref, want, rtol=0, atol=RING_ATOL)
+        np.testing.assert_allclose(ref, want, rtol=0, atol=GL_ATOL)
 
 
 @pytest.mark.parametrize("n_history,block", [(40, 8), (10, 4), (3, 1)])
 def test_blocked_layout_equals_direct_sum(n_history, block):
-    """The blocked operator the scan actually uses (flexjax._fractional, private) == the
-    literal sum: history of whole blocks, spanning a few blocks, and blocks of one sample."""
+    """The operator the scan uses (fj.GrunwaldLetnikov) == the literal sum: history of whole
+    blocks, spanning a few blocks, and blocks of one sample."""
     dt = 1e-3
     n_total = 40  # a whole number of blocks, as in _simulate
     signal = np.r_[SIGNAL, 0.5, -0.25, 0.125][:n_total]
     got = drive(
-        lambda: BlockedGrunwaldLetnikov(ORDERS, n_history, n_total, block, dt, jnp.float64),
+        lambda: fj.GrunwaldLetnikov(ORDERS, n_history, n_total, block, dt, jnp.float64),
         signal,
         block,
     )
     for i, alpha in enumerate(ORDERS):
         want = direct_sum(signal, alpha, dt, n_history)
-        np.testing.assert_allclose(got[:, i], want, rtol=0, atol=RING_ATOL)
+        np.testing.assert_allclose(got[:, i], want, rtol=0, atol=GL_ATOL)

@@ -3,31 +3,17 @@
 import numpy as np
 import pytest
 from helpers import params_to_dict, rel_err, with_gravity
-from experiments.reference import metrics_reference, simulate_reference
 
 import flexjax as fj
+from experiments import reference
+from experiments.reference import metrics_reference, simulate_reference
 
 # Both implementations do the same float64 arithmetic in a different order; FINDINGS and a
 # perturbation study (K * (1 + 1e-14) moves outputs by ~2e-12) put honest agreement near
 # 1e-12, so 1e-9 leaves room only for summation order, not for a modelling difference.
 TOL = 1e-9
 
-SERIES = [
-    "t",
-    "theta_d",
-    "theta_r",
-    "theta_l",
-    "theta_t",
-    "theta_t_hat",
-    "F_e",
-    "F_e_hat",
-    "Gamma_l",
-    "u",
-    "V",
-    "sigma",
-    "delta_hat",
-    "contact",
-]
+SERIES = fj.Series._fields
 METRICS = [
     "e_p_deg",
     "e_f_N",
@@ -49,6 +35,14 @@ CASES = [
     ("pi_lambda_d_mu", True, 9.8, 250),
     ("pi_lambda_d_mu", False, 0.0, 1000),
 ]
+
+
+def test_reference_covers_every_series_and_built_in_surface():
+    """experiments/reference.py keeps its own lists (it imports nothing of flexjax): they
+    name the same series and the same built-in surfaces as flexjax."""
+    assert tuple(reference.SERIES) == tuple(fj.Series._fields)
+    assert tuple(reference.SURFACES) == tuple(fj.SURFACES)
+    assert set(fj.SURFACES) <= set(fj.surface_names())
 
 
 @pytest.mark.parametrize("surface,observer,g,history", CASES)
@@ -109,14 +103,13 @@ def test_block_layout_equals_reference(block_size, history):
     """The blocked GL layout is exact for any block size, including blocks longer than the
     history, a history shorter than a block, and a block that does not divide the run."""
     params = fj.preset("paper")
+    windows = {"t_c": 1.0, "t_p": 1.5, "t_steady": 1.8}  # inside the 2 s horizon
     config = fj.Config(
         surface="pi_lambda_d_mu",
         horizon=2.0,
-        t_c=1.0,
-        t_p=1.5,
-        t_steady=1.8,
         history_length=history,
         block_size=block_size,
+        **windows,
     )
     result = fj.simulate(params, config)
     ref = simulate_reference(

@@ -11,7 +11,6 @@ import pytest
 from helpers import rel_err
 
 import flexjax as fj
-from flexjax._fractional import BlockedGrunwaldLetnikov
 from flexjax._soe import SumOfExponentials, tail_weights
 
 N = 10_001  # samples of a 10 s run at T = 1 ms
@@ -115,7 +114,7 @@ def test_block_interface_equals_blocked_gl():
 
     @jax.jit
     def both():
-        return blocked(SumOfExponentials(*args)), blocked(BlockedGrunwaldLetnikov(*args))
+        return blocked(SumOfExponentials(*args)), blocked(fj.GrunwaldLetnikov(*args))
 
     soe, gl = both()
     assert rel_err(soe[:n_samples], gl[:n_samples]) < 1e-11
