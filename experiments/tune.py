@@ -21,7 +21,6 @@ import argparse
 import csv
 import dataclasses
 import io
-import math
 import sys
 import time
 from pathlib import Path
@@ -31,17 +30,13 @@ import numpy as np
 import flexjax as fj
 import tuning as tu
 
-from .common import RESULTS_DIR, SURFACE_TEXT, atomic_output, enable_x64, write_json
+from . import options
+from .common import RESULTS_DIR, enable_x64
+from .tune_report import format_table, plot_convergence, plot_transients
 
 MODES = ("nominal", "robust")
-METHODS = ("paper", "tuned", "cmaes", "random")
-METHOD_TEXT = {
-    "paper": "Table II",
-    "tuned": "gradient-tuned",
-    "cmaes": "CMA-ES",
-    "random": "random search",
-}
 TUNING_HISTORY = 1000  # GL samples while tuning (full memory for PI^lambda D^mu)
+__all__ = ["Options", "add_arguments", "format_table", "run", "run_tune"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -90,15 +85,14 @@ def _objective(opts: Options, space: tu.Space, base: fj.Params, config: fj.Confi
 
 def _history_files(directory: Path, method: str, history: list) -> None:
     rows = [{k: v for k, v in row.items() if k != "z"} for row in history]
-    write_json(directory / f"history_{method}.json", history)
+    fj.write_json_atomic(directory / f"history_{method}.json", history)
     if not rows:
         return
     buf = io.StringIO()
     writer = csv.DictWriter(buf, fieldnames=list(rows[0]), lineterminator="\n")
     writer.writeheader()
     writer.writerows(rows)
-    with atomic_output(directory / f"history_{method}.csv") as tmp:
-        tmp.write_text(buf.getvalue())
+    fj.write_text_atomic(directory / f"history_{method}.csv", buf.getvalue())
 
 
 def run_tune(opts: Options) -> dict:
@@ -110,8 +104,8 @@ def run_tune(opts: Options) -> dict:
     directory = opts.directory()
     directory.mkdir(parents=True, exist_ok=True)
     base = fj.preset("paper")
-    exact_config = fj.Config(surface=opts.surface)
-    config = exact_config.replace(history_length=opts.tuning_history())
+    exact_config = options.make_config(opts.surface)
+    config = options.make_config(opts.surface, history_length=opts.tuning_history())
     if opts.smoothing:
         config = tu.smoothed(config)
     space = tu.Space.create(extras=opts.extras, dt=config.dt, tie_L=not opts.split_L)
@@ -134,12 +128,11 @@ def run_tune(opts: Options) -> dict:
     _history_files(directory, "tuned", tuned.history)
     budget = tuned.n_sims
 
-    cma = tu.cmaes(
+    cma = tu.search(
         objective,
         z0,
         budget,
-        popsize=opts.popsize,
-        seed=opts.seed,
+        tu.CMAES(popsize=opts.popsize, seed=opts.seed),
         checkpoint=directory / "checkpoint_cmaes.npz",
         resume=opts.resume,
         progress=opts.progress,
@@ -147,9 +140,8 @@ def run_tune(opts: Options) -> dict:
     wall["cmaes"] = cma.wall_s
     _history_files(directory, "cmaes", cma.history)
     start = time.perf_counter()
-    rnd = tu.random_search(
-        objective, z0, budget, popsize=opts.popsize, seed=opts.seed, progress=opts.progress
-    )
+    method = tu.RandomSearch(popsize=opts.popsize, seed=opts.seed)
+    rnd = tu.search(objective, z0, budget, method, progress=opts.progress)
     wall["random"] = time.perf_counter() - start
     _history_files(directory, "random", rnd.history)
 
@@ -162,7 +154,7 @@ def run_tune(opts: Options) -> dict:
     }
     ranges = tu.robust_ranges(base, opts.uncertainty)
     held = tu.held_out_batch(base, opts.n_held_out, ranges=ranges)
-    results = {"run": _run_record(opts, config, exact_config, space, objective, settings)}
+    results = {"run": _run_record(opts, config, exact_config, objective, settings=settings)}
     results["held_out"] = {}
     results["step_check"] = {}
     for method, z in points.items():
@@ -191,9 +183,9 @@ def run_tune(opts: Options) -> dict:
         "cmaes": [(r["n_sims"], r["best_J"]) for r in cma.history],
         "random": [(r["n_sims"], r["best_J"]) for r in rnd.history],
     }
-    write_json(directory / "tune.json", results)
+    fj.write_json_atomic(directory / "tune.json", results)
     plot_convergence(results, directory / "convergence.png")
-    plot_transients(space, points, base, exact_config, directory / "transients.png")
+    plot_transients(space, points, base=base, config=exact_config, out=directory / "transients.png")
     return results
 
 
@@ -205,7 +197,8 @@ def _lyapunov_ok(space, z, base) -> bool:
     return True
 
 
-def _run_record(opts, config, exact_config, space, objective, settings) -> dict:
+def _run_record(opts, config, exact_config, objective, *, settings) -> dict:
+    """How the run was set up (``tune.json``'s ``run``)."""
     return {
         "mode": opts.mode,
         "surface": opts.surface,
@@ -219,7 +212,7 @@ def _run_record(opts, config, exact_config, space, objective, settings) -> dict:
         "evaluation": "exact model, full memory"
         if exact_config.history_length is None
         else f"history {exact_config.history_length}",
-        "tunables": space.describe(),
+        "tunables": objective.space.describe(),
         "aggregation": objective.aggregation,
         "n_scenarios_tuning": objective.n_scenarios,
         "gradient_sims": tu.gradient_sims(objective.mode, objective.n_scenarios),
@@ -232,256 +225,107 @@ def _run_record(opts, config, exact_config, space, objective, settings) -> dict:
     }
 
 
-def _f(value, width=7, digits=4) -> str:
-    if value is None or (isinstance(value, float) and not math.isfinite(value)):
-        return "-".rjust(width)
-    return f"{value:{width}.{digits}f}"
-
-
-def format_table(results: dict) -> str:
-    """The comparison table (nominal scenario, held-out batch, budget, wall time)."""
-    run = results["run"]
-    n_held = results["held_out"]["paper"]["n"]
-    lines = [
-        f"flexjax tune: {run['mode']}, {SURFACE_TEXT.get(run['surface'], run['surface'])}, "
-        f"{run['optimizer']} ({results['tuned_run']['iterations']} iterations, "
-        f"{results['tuned_run']['stopped']}), tuned on "
-        f"{run['n_scenarios_tuning']} scenario(s)"
-        f"{', smoothed model' if run['smoothing'] else ''}, GL history "
-        f"{run['tuning_history_length'] or 'full'}; evaluated on the {run['evaluation']}",
-        "J = RMSE + RMSV; e_p in deg, e_f in N, RMSE = e_p + e_f, RMSV in V",
-        "",
-        f"{'':15} {'nominal scenario':^39} | {f'held-out ({n_held}): mean / worst':^41} |",
-        f"{'method':15} {'J':>7} {'RMSE':>7} {'RMSV':>7} {'e_p':>7} {'e_f':>7} | "
-        f"{'J':>13} {'RMSE':>13} {'RMSV':>13} | {'div':>3} {'reg':>4} "
-        f"{'J(T/4)':>7} {'sims':>6} {'wall':>6}",
-    ]
-    for m in METHODS:
-        r, h, s = results[m], results["held_out"][m], results["step_check"][m]
-        wall = results["wall_s"].get(m)
-        lines.append(
-            f"{METHOD_TEXT[m]:15} {_f(r['J'])} {_f(r['rmse'])} {_f(r['rmsv_V'])} "
-            f"{_f(r['e_p_deg'])} {_f(r['e_f_N'])} | "
-            f"{_f(h['J'], 6, 3)}/{_f(h['J_worst'], 6, 3)} "
-            f"{_f(h['rmse'], 6, 3)}/{_f(h['rmse_worst'], 6, 3)} "
-            f"{_f(h['rmsv_V'], 6, 3)}/{_f(h['rmsv_V_worst'], 6, 3)} | "
-            f"{h['n_diverged']:>3} {h['fraction_regulating']:>4.0%} {_f(s['T/4'])} "
-            f"{results['n_sims'][m]:>6} {'-' if wall is None else f'{wall:.0f}s':>6}"
-        )
-    lines.append(
-        "div: diverged held-out scenarios; reg: held-out share regulating within 2 % of F_d; "
-        "J(T/4): nominal J at step T/4; sims: simulations charged (a forward-mode gradient = "
-        f"{results['run']['gradient_sims'] // results['run']['n_scenarios_tuning']} sims per "
-        "scenario); wall: search time, compile included, summed over resumed runs"
-    )
-    if "training" in results:
-        lines.append(
-            "training batch, mean J: "
-            + ", ".join(f"{METHOD_TEXT[m]} {results['training'][m]['J']:.4f}" for m in METHODS)
-        )
-    tuned = results["tuned"]["params"]
-    lines.append("tuned: " + ", ".join(f"{k} = {v:.4g}" for k, v in tuned.items()))
-    return "\n".join(lines)
-
-
-def plot_convergence(results: dict, out: Path) -> Path:
-    """Best J (tuning objective) against simulations for the three methods."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from .fig7 import STYLE, save_figure
-
-    colors = {"tuned": "#009E73", "cmaes": "#0072B2", "random": "#E69F00"}
-    with plt.rc_context(STYLE):
-        fig, ax = plt.subplots(figsize=(5.0, 3.4), layout="constrained")
-        for method, points in results["convergence"].items():
-            if not points:
-                continue
-            sims, best = np.asarray(points, dtype=float).T
-            ax.step(sims, best, where="post", color=colors[method], label=METHOD_TEXT[method])
-        ax.axhline(
-            results["tuning_objective_J"]["paper"], color="0.5", ls=":", lw=1.0, label="Table II"
-        )
-        ax.set_xlabel("simulations (cost model of tuning/_cost.py)")
-        ax.set_ylabel("best J so far (tuning objective)")
-        ax.legend(frameon=False)
-        ax.set_title(f"{results['run']['mode']} tuning, {results['run']['surface']}", loc="left")
-    return save_figure(fig, out)
-
-
-def plot_transients(space, points, base, config, out: Path) -> Path:
-    """Fig. 7-like panels on the nominal scenario: Table II, the gradient-tuned gains and the
-    CMA-ES gains (exact model, full memory)."""
-    from .fig7 import RAD2DEG, plot_panels, save_figure
-
-    shown = ("paper", "tuned", "cmaes")
-    runs = {METHOD_TEXT[m]: tu.series_of(space, points[m], base, config) for m in shown}
-    fig = plot_panels(
-        runs,
-        float(base.impedance.F_d),
-        theta_c_deg=float(base.environment.theta_c) * RAD2DEG,
-        labels={k: k for k in runs},
-        title="Table II, gradient-tuned and CMA-ES gains (nominal scenario)",
-    )
-    return save_figure(fig, out)
-
-
-# ---------------------------------------------------------------------------------------
-# command line (registered in experiments/cli.py as "tune")
-# ---------------------------------------------------------------------------------------
-def _history_option(text: str):
-    if text.lower() in ("full", "none"):
-        return None
-    try:
-        return int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not 'full' or a number") from None
-
-
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     d = Options()
     parser.add_argument(
-        "--mode",
-        default=d.mode,
-        choices=MODES,
+        "--mode", default=d.mode, choices=MODES,
         help="nominal: the paper's scenario; robust: a seeded training batch, "
         "reported on a disjoint held-out batch (default: nominal)",
-    )
+    )  # fmt: skip
     parser.add_argument(
-        "--iters",
-        type=int,
-        default=d.iters,
-        metavar="N",
+        "--iters", type=int, default=d.iters, metavar="N",
         help=f"gradient iterations (default {d.iters})",
-    )
+    )  # fmt: skip
     parser.add_argument("--surface", default=d.surface, help="sliding surface (default pd_mu)")
     parser.add_argument(
-        "--optimizer",
-        default=d.optimizer,
-        choices=tu.OPTIMIZERS,
+        "--optimizer", default=d.optimizer, choices=tu.OPTIMIZERS,
         help="adam (clipped, default) or lbfgs (zoom line search)",
-    )
+    )  # fmt: skip
     parser.add_argument(
-        "--smoothing",
-        action="store_true",
+        "--smoothing", action="store_true",
         help="tune on the smoothed model (tanh friction, smooth wall, contact "
         "gate and sat); results are still evaluated on the exact model",
-    )
+    )  # fmt: skip
     parser.add_argument(
-        "--seed",
-        type=int,
-        default=d.seed,
+        "--seed", type=int, default=d.seed,
         help="seed of the training batch and of the baselines (default 0)",
-    )
+    )  # fmt: skip
     parser.add_argument(
         "--resume", action="store_true", help="continue from the checkpoints in --out-dir"
     )
     parser.add_argument(
-        "--out-dir",
-        type=Path,
-        default=None,
-        metavar="DIR",
+        "--out-dir", type=Path, default=None, metavar="DIR",
         help="output folder (default results/tune/<mode>_<surface>)",
-    )
+    )  # fmt: skip
     parser.add_argument(
         "--json", type=Path, default=None, metavar="PATH", help="also write the results JSON here"
     )
-    more = parser.add_argument_group("tuning")
-    more.add_argument(
-        "--lr",
-        type=float,
-        default=d.learning_rate,
+    _add_tuning_arguments(parser.add_argument_group("tuning"), d)
+
+
+def _add_tuning_arguments(group, d: Options) -> None:
+    group.add_argument(
+        "--lr", type=float, default=d.learning_rate,
         help=f"Adam learning rate in z (default {d.learning_rate})",
-    )
-    more.add_argument(
-        "--extras",
-        nargs="*",
-        default=[],
-        metavar="NAME",
+    )  # fmt: skip
+    group.add_argument(
+        "--extras", nargs="*", default=[], metavar="NAME",
         help=f"more tunables: {', '.join(tu.EXTRA_NAMES)}",
-    )
-    more.add_argument(
+    )  # fmt: skip
+    group.add_argument(
         "--split-L", action="store_true", help="tune dp/dsigma of free motion and contact apart"
     )
-    more.add_argument(
-        "--aggregate",
-        default=d.aggregation,
-        choices=tu.AGGREGATIONS,
+    group.add_argument(
+        "--aggregate", default=d.aggregation, choices=tu.AGGREGATIONS,
         help="robust mode: mean (default), smoothmax or cvar over the batch",
-    )
-    more.add_argument(
-        "--uncertainty",
-        default=d.uncertainty,
-        choices=tu.UNCERTAINTIES,
+    )  # fmt: skip
+    group.add_argument(
+        "--uncertainty", default=d.uncertainty, choices=tu.UNCERTAINTIES,
         help="scenario ranges of the training and held-out batches: full (k_e, v_e, m, v, "
         "Gamma_c; default) or k_e (k_e in [10, 1000] N/m only)",
-    )
-    more.add_argument(
-        "--n-train",
-        type=int,
-        default=d.n_train,
+    )  # fmt: skip
+    group.add_argument(
+        "--n-train", type=int, default=d.n_train,
         help=f"robust mode: training scenarios (default {d.n_train})",
-    )
-    more.add_argument(
-        "--n-held-out",
-        type=int,
-        default=d.n_held_out,
+    )  # fmt: skip
+    group.add_argument(
+        "--n-held-out", type=int, default=d.n_held_out,
         help=f"held-out scenarios (default {d.n_held_out})",
-    )
-    more.add_argument(
-        "--history",
-        type=_history_option,
-        default=-1,
-        metavar="N|full",
+    )  # fmt: skip
+    group.add_argument(
+        "--history", type=options.history, default=-1, metavar="N|full",
         help=f"GL history while tuning (default {TUNING_HISTORY}; full for "
         "pi_lambda_d_mu); reported numbers always use full memory",
-    )
-    more.add_argument(
-        "--rmsv-cap",
-        type=float,
-        default=None,
-        metavar="V",
+    )  # fmt: skip
+    group.add_argument(
+        "--rmsv-cap", type=float, default=None, metavar="V",
         help="penalise RMSV above this (V) in J",
-    )
-    more.add_argument(
-        "--popsize",
-        type=int,
-        default=d.popsize,
+    )  # fmt: skip
+    group.add_argument(
+        "--popsize", type=int, default=d.popsize,
         help=f"CMA-ES and random-search population (default {d.popsize})",
-    )
-    more.add_argument("--quiet", action="store_true", help="no progress lines")
+    )  # fmt: skip
+    group.add_argument("--quiet", action="store_true", help="no progress lines")
+
+
+# Options fields whose command-line option has another name ("progress" is not --quiet).
+_OPTION_NAMES = {"learning_rate": "lr", "aggregation": "aggregate"}
 
 
 def options_from_args(args: argparse.Namespace) -> Options:
-    return Options(
-        mode=args.mode,
-        iters=args.iters,
-        surface=args.surface,
-        optimizer=args.optimizer,
-        smoothing=args.smoothing,
-        seed=args.seed,
-        resume=args.resume,
-        out_dir=args.out_dir,
-        learning_rate=args.lr,
-        extras=tuple(args.extras),
-        split_L=args.split_L,
-        aggregation=args.aggregate,
-        uncertainty=args.uncertainty,
-        n_train=args.n_train,
-        n_held_out=args.n_held_out,
-        history=args.history,
-        rmsv_cap=args.rmsv_cap,
-        popsize=args.popsize,
-        progress=not args.quiet,
-    )
+    """The Options of parsed command-line arguments."""
+    values = {
+        f.name: getattr(args, _OPTION_NAMES.get(f.name, f.name))
+        for f in dataclasses.fields(Options)
+        if f.name != "progress"
+    }
+    return Options(**{**values, "extras": tuple(args.extras)}, progress=not args.quiet)
 
 
 def run(args: argparse.Namespace) -> int | None:
     opts = options_from_args(args)
     if opts.surface not in fj.SURFACES:
-        fj.Config(surface=opts.surface)  # raises the ValueError naming Config.surface
+        options.make_config(opts.surface)  # raises the ValueError naming Config.surface
     try:
         results = run_tune(opts)
     except KeyboardInterrupt:
@@ -498,17 +342,6 @@ def run(args: argparse.Namespace) -> int | None:
         f"{directory / 'transients.png'}"
     )
     if args.json is not None:
-        write_json(args.json, results)
+        fj.write_json_atomic(args.json, results)
         print(f"wrote {args.json}")
     return None
-
-
-def main(argv=None) -> int:
-    """``python -m experiments.tune``: the same as ``flexjax tune``."""
-    from .cli import main as cli_main
-
-    return cli_main(["tune", *(sys.argv[1:] if argv is None else argv)])
-
-
-if __name__ == "__main__":  # pragma: no cover
-    raise SystemExit(main())

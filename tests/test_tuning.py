@@ -258,14 +258,14 @@ def test_baselines_respect_the_budget(smooth):
 
     jitted.population = counting
     try:
-        for method in (tu.cmaes, tu.random_search):
+        for method in (tu.CMAES(popsize=4, seed=3), tu.RandomSearch(popsize=4, seed=3)):
             calls.clear()
-            r = method(objective, z0, 30, popsize=4, seed=3, progress=False)
+            r = tu.search(objective, z0, 30, method, progress=False)
             assert sum(calls) == r.n_sims == 28  # 7 populations of 4; an 8th would exceed 30
             assert r.J <= r.history[0]["J"] and len(r.history) == 7
-            again = method(objective, z0, 30, popsize=4, seed=3, progress=False)
+            again = tu.search(objective, z0, 30, method, progress=False)
             assert again.z.tobytes() == r.z.tobytes()  # deterministic for a seed
-        assert tu.cmaes(objective, z0, 3, popsize=4, progress=False).n_sims == 0
+        assert tu.search(objective, z0, 3, tu.CMAES(popsize=4), progress=False).n_sims == 0
     finally:
         jitted.population = population
 

@@ -10,14 +10,16 @@ Built on flexjax's public API only. The pieces, one per module:
   reverse mode; populations evaluated in one batched call.
 - :func:`optimize` (``_optimize.py``): Adam (clipped) or L-BFGS, early stopping, atomic
   checkpoints and bitwise resume.
-- :func:`cmaes`, :func:`random_search` (``_baselines.py``): baselines at an equal budget.
+- :func:`search` with :class:`CMAES` or :class:`RandomSearch` (``_baselines.py``): baselines
+  at an equal budget.
 - ``_cost.py``: the cost model (simulations per gradient), ``_scenarios.py``: training and
   held-out batches, ``_evaluate.py``: reports and the T/2, T/4 check, ``_checkpoint.py``.
 """
 
+from ._baselines import CMAES as CMAES
+from ._baselines import RandomSearch as RandomSearch
 from ._baselines import SearchResult as SearchResult
-from ._baselines import cmaes as cmaes
-from ._baselines import random_search as random_search
+from ._baselines import search as search
 from ._checkpoint import load_checkpoint as load_checkpoint
 from ._checkpoint import save_checkpoint as save_checkpoint
 from ._cost import GRADIENT_COST as GRADIENT_COST

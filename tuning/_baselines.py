@@ -1,9 +1,15 @@
-"""Derivative-free baselines at an equal simulation budget: CMA-ES (the ``cma`` library)
-and a greedy random search. Both search the same unconstrained z as the gradient methods
-(so the same boxes, Lyapunov bounds and dp/dsigma * T bound hold), start from the same point
-(Table II), and evaluate each population in ONE batched call (``Objective.population``:
-simulate_vmap with the gains batched). A population of P over n scenarios costs P n
-simulations; a run stops before a population would exceed the budget.
+"""Derivative-free baselines at an equal simulation budget: :func:`search` with a method,
+:class:`CMAES` (the ``cma`` library) or :class:`RandomSearch` (greedy). Both search the same
+unconstrained z as the gradient methods (so the same boxes, Lyapunov bounds and
+dp/dsigma * T bound hold), start from the same point (Table II), and evaluate each population
+in ONE batched call (``Objective.population``: simulate_vmap with the gains batched). A
+population of P over n scenarios costs P n simulations; a run stops before a population would
+exceed the budget.
+
+A method is a frozen dataclass of its settings with the ask/tell interface :func:`search`
+drives: ``init(z0) -> state``, ``ask(state, best_z, *, first) -> Z`` (popsize, d),
+``tell(state, Z, values, *, improved) -> state``, and ``save(state)`` / ``load(arrays)`` for the
+checkpoint (named arrays).
 
 CMA-ES draws from NumPy's global generator, seeded by ``cma`` from ``seed + 1`` (cma treats
 seed 0 as "random"); the checkpoint stores the pickled strategy and that generator's state.
@@ -16,6 +22,7 @@ import math
 import pickle
 import time
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
@@ -27,7 +34,7 @@ from ._objective import Objective
 
 @dataclasses.dataclass(frozen=True)
 class SearchResult:
-    """What :func:`cmaes` and :func:`random_search` return."""
+    """What :func:`search` returns."""
 
     z: np.ndarray  # best point evaluated
     J: float
@@ -56,36 +63,26 @@ def _row(n_sims, values, aux, best, i):
     )
 
 
-def cmaes(
-    objective: Objective,
-    z0,
-    budget: int,
-    *,
-    popsize: int = 16,
-    sigma0: float = 0.5,
-    seed: int = 0,
-    checkpoint: str | Path | None = None,
-    resume: bool = False,
-    progress: bool = True,
-) -> SearchResult:
-    """CMA-ES (``cma.CMAEvolutionStrategy``, ask/tell) in z from ``z0`` with step ``sigma0``,
-    within ``budget`` simulations."""
-    import cma
+@dataclasses.dataclass(frozen=True)
+class CMAES:
+    """CMA-ES (``cma.CMAEvolutionStrategy``, ask/tell) in z from ``z0`` with step ``sigma0``.
 
-    z0 = np.asarray(z0, dtype=np.float64)
-    n = objective.n_scenarios
-    cost = popsize * n
-    if checkpoint is not None and resume and Path(checkpoint).exists():
-        arrays, record = load_checkpoint(checkpoint)
-        es = pickle.loads(arrays["es"].tobytes())
-        np.random.set_state(pickle.loads(arrays["rng"].tobytes()))  # noqa: NPY002 (cma)
-        best_z, best_J = arrays["best_z"], record["best_J"]
-        history, n_sims = record["history"], record["n_sims"]
-        wall0 = record.get("wall_s", 0.0)
-    else:
+    Its state is the strategy object; it draws from NumPy's global generator, which the
+    checkpoint stores with it.
+    """
+
+    popsize: int = 16  # points per population
+    sigma0: float = 0.5  # initial step, in z
+    seed: int = 0  # cma is seeded with seed + 1 (cma takes 0 as "random")
+    label = "cma-es"  # progress label
+    name = "cma-es"  # SearchResult.method
+
+    def init(self, z0: np.ndarray):
+        import cma
+
         opts = {
-            "popsize": popsize,
-            "seed": seed + 1,
+            "popsize": self.popsize,
+            "seed": self.seed + 1,
             "verbose": -9,
             "verb_log": 0,
             "verb_disp": 0,
@@ -94,29 +91,119 @@ def cmaes(
             "tolflatfitness": 10**9,
             "tolstagnation": 10**9,
         }
-        es = cma.CMAEvolutionStrategy(z0, sigma0, opts)
+        return cma.CMAEvolutionStrategy(z0, self.sigma0, opts)
+
+    def ask(self, es, best_z: np.ndarray, *, first: bool) -> np.ndarray:
+        return np.asarray(es.ask(), dtype=np.float64)
+
+    def tell(self, es, Z: np.ndarray, values: np.ndarray, *, improved: bool):
+        es.tell(list(Z), values.tolist())
+        return es
+
+    def save(self, es) -> dict:
+        return {
+            "es": np.frombuffer(pickle.dumps(es), np.uint8),
+            "rng": np.frombuffer(pickle.dumps(np.random.get_state()), np.uint8),  # noqa: NPY002 (cma)
+        }
+
+    def load(self, arrays: dict):
+        np.random.set_state(pickle.loads(arrays["rng"].tobytes()))  # noqa: NPY002 (cma)
+        return pickle.loads(arrays["es"].tobytes())
+
+
+class _Greedy(NamedTuple):
+    """State of :class:`RandomSearch`."""
+
+    rng: np.random.Generator  # draws the perturbations
+    step: float  # their standard deviation, in z
+
+
+@dataclasses.dataclass(frozen=True)
+class RandomSearch:
+    """Greedy random search: populations of ``popsize`` Gaussian perturbations (std ``step``
+    in z) of the best point so far; the best member replaces it when better, else the step
+    shrinks by ``shrink``. The first population contains ``z0`` itself. Deterministic for a
+    seed."""
+
+    popsize: int = 16  # points per population
+    step: float = 0.5  # initial standard deviation of the perturbations, in z
+    shrink: float = 0.7  # step factor after a population without improvement
+    seed: int = 0  # seed of the perturbations' generator
+    label = "random search"  # progress label
+    name = "random"  # SearchResult.method
+
+    def init(self, z0: np.ndarray) -> _Greedy:
+        return _Greedy(rng=np.random.default_rng(self.seed), step=self.step)
+
+    def ask(self, state: _Greedy, best_z: np.ndarray, *, first: bool) -> np.ndarray:
+        Z = best_z + state.step * state.rng.standard_normal((self.popsize, best_z.size))
+        if first:
+            Z[0] = best_z  # z0
+        return Z
+
+    def tell(self, state: _Greedy, Z: np.ndarray, values: np.ndarray, *, improved: bool) -> _Greedy:
+        return state if improved else state._replace(step=state.step * self.shrink)
+
+    def save(self, state: _Greedy) -> dict:
+        rng = np.frombuffer(pickle.dumps(state.rng.bit_generator.state), np.uint8)
+        return {"rng": rng, "step": np.asarray(state.step, np.float64)}
+
+    def load(self, arrays: dict) -> _Greedy:
+        rng = np.random.default_rng(self.seed)
+        rng.bit_generator.state = pickle.loads(arrays["rng"].tobytes())
+        return _Greedy(rng=rng, step=float(arrays["step"]))
+
+
+def search(
+    objective: Objective,
+    z0,
+    budget: int,
+    method: CMAES | RandomSearch,
+    *,
+    checkpoint: str | Path | None = None,
+    resume: bool = False,
+    progress: bool = True,
+) -> SearchResult:
+    """Minimise J from ``z0`` with ``method`` within ``budget`` simulations.
+
+    Args:
+        objective: J, evaluated one population per batched call.
+        z0: start, shape (d,) (e.g. Table II: ``space.from_params(fj.preset())``).
+        budget: simulations allowed; the run stops before a population would exceed it.
+        method: :class:`CMAES` or :class:`RandomSearch` (its settings).
+        checkpoint: NPZ path written atomically after every population.
+        resume: continue from ``checkpoint`` if it exists.
+        progress: print a progress line to stderr.
+    """
+    z0 = np.asarray(z0, dtype=np.float64)
+    cost = method.popsize * objective.n_scenarios
+    if checkpoint is not None and resume and Path(checkpoint).exists():
+        arrays, record = load_checkpoint(checkpoint)
+        state = method.load(arrays)
+        best_z, best_J = arrays["best_z"], record["best_J"]
+        history, n_sims = record["history"], record["n_sims"]
+        wall0 = record.get("wall_s", 0.0)
+    else:
+        state = method.init(z0)
         best_z, best_J, history, n_sims, wall0 = z0, math.inf, [], 0, 0.0
     start = time.perf_counter()
-    total = max(budget // cost, 1)
-    with fj.Progress(total, "cma-es", enabled=progress) as bar:
-        bar.update(len(history), "(from checkpoint)" if history else "")
+    with fj.Progress(max(budget // cost, 1), method.label, enabled=progress) as bar:
+        if checkpoint is not None:
+            bar.update(len(history), "(from checkpoint)" if history else "")
         while n_sims + cost <= budget:
-            Z = np.asarray(es.ask(), dtype=np.float64)
+            Z = method.ask(state, best_z, first=not history)
             values, aux = _population(objective, Z)
-            es.tell(list(Z), values.tolist())
-            n_sims += cost
             i = int(np.argmin(values))
-            if values[i] < best_J:
+            improved = values[i] < best_J
+            state = method.tell(state, Z, values, improved=improved)
+            n_sims += cost
+            if improved:
                 best_J, best_z = float(values[i]), Z[i].copy()
             history.append(_row(n_sims, values, aux, best_J, i))
             if checkpoint is not None:
                 save_checkpoint(
                     checkpoint,
-                    {
-                        "es": np.frombuffer(pickle.dumps(es), np.uint8),
-                        "rng": np.frombuffer(pickle.dumps(np.random.get_state()), np.uint8),  # noqa: NPY002
-                        "best_z": best_z,
-                    },
+                    {**method.save(state), "best_z": best_z},
                     {
                         "best_J": best_J,
                         "history": history,
@@ -126,42 +213,4 @@ def cmaes(
                 )
             bar.update(1, f"best J {best_J:.4f} sims {n_sims}")
     wall = wall0 + time.perf_counter() - start
-    return SearchResult(best_z, best_J, history, n_sims, wall, "cma-es")
-
-
-def random_search(
-    objective: Objective,
-    z0,
-    budget: int,
-    *,
-    popsize: int = 16,
-    step: float = 0.5,
-    shrink: float = 0.7,
-    seed: int = 0,
-    progress: bool = True,
-) -> SearchResult:
-    """Greedy random search: populations of ``popsize`` Gaussian perturbations (std ``step``
-    in z) of the best point so far; the best member replaces it when better, else the step
-    shrinks by ``shrink``. The first population contains ``z0`` itself. Deterministic for a
-    seed; within ``budget`` simulations."""
-    z0 = np.asarray(z0, dtype=np.float64)
-    rng = np.random.default_rng(seed)
-    n = objective.n_scenarios
-    cost = popsize * n
-    best_z, best_J, history, n_sims = z0, math.inf, [], 0
-    start = time.perf_counter()
-    with fj.Progress(max(budget // cost, 1), "random search", enabled=progress) as bar:
-        while n_sims + cost <= budget:
-            Z = best_z + step * rng.standard_normal((popsize, z0.size))
-            if not history:
-                Z[0] = z0
-            values, aux = _population(objective, Z)
-            n_sims += cost
-            i = int(np.argmin(values))
-            if values[i] < best_J:
-                best_J, best_z = float(values[i]), Z[i].copy()
-            else:
-                step *= shrink
-            history.append(_row(n_sims, values, aux, best_J, i))
-            bar.update(1, f"best J {best_J:.4f} sims {n_sims}")
-    return SearchResult(best_z, best_J, history, n_sims, time.perf_counter() - start, "random")
+    return SearchResult(best_z, best_J, history, n_sims, wall, method.name)

@@ -1,44 +1,30 @@
 """Checkpoints: one NPZ file of named arrays plus a JSON record, written atomically.
 
-The file is written to a temporary file in the same folder, flushed and fsync'ed, then moved
-onto the target with ``os.replace`` (atomic on POSIX). A reader, a resumed run or a run killed
-at any instant (Ctrl-C, SIGKILL) therefore sees either the previous complete checkpoint or the
-new complete one, never a partial file. Arrays are stored bit for bit (float64), so a resumed
-run continues with identical numbers.
+The file goes through ``flexjax.atomic_path`` (a temporary file beside the target, fsync'ed,
+then moved onto it with ``os.replace``). A reader, a resumed run or a run killed at any
+instant (Ctrl-C, SIGKILL) therefore sees either the previous complete checkpoint or the new
+complete one, never a partial file. Arrays are stored bit for bit (float64), so a resumed run
+continues with identical numbers.
 """
 
 from __future__ import annotations
 
-import contextlib
 import json
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
+
+import flexjax as fj
 
 FORMAT = 1
 
 
 def save_checkpoint(path, arrays: dict, record: dict) -> Path:
     """Write ``arrays`` (name -> array) and ``record`` (JSON-able dict) to ``path`` atomically."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            meta = json.dumps({"format": FORMAT, **record}, allow_nan=True)
-            np.savez(
-                fh, __record__=np.asarray(meta), **{k: np.asarray(v) for k, v in arrays.items()}
-            )
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(FileNotFoundError):
-            os.unlink(tmp)
-        raise
-    return path
+    meta = json.dumps({"format": FORMAT, **record}, allow_nan=True)
+    with fj.atomic_path(path) as tmp, open(tmp, "wb") as fh:
+        np.savez(fh, __record__=np.asarray(meta), **{k: np.asarray(v) for k, v in arrays.items()})
+    return Path(path)
 
 
 def load_checkpoint(path) -> tuple[dict, dict]:

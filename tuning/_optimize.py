@@ -22,11 +22,10 @@ at any instant leaves the last checkpoint valid.
 from __future__ import annotations
 
 import dataclasses
-import hashlib
-import json
 import math
 import time
 from pathlib import Path
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -128,64 +127,130 @@ class TuneResult:
     n_traces: int  # traces of the step's jitted parts so far (Adam: gradient + update)
 
 
-class _Step:
-    """One optimisation step, jitted once (``traces`` counts the traces of its parts).
+class LoopState(NamedTuple):
+    """What the loop carries from one iteration to the next, all of it in the checkpoint
+    (the arrays in its NPZ, the rest in its JSON record); NumPy values, so a fresh, a resumed
+    and a continuing run call the same compiled step on the same bits."""
 
-    Adam: the objective's compiled ``value_and_grad`` (shared with every other use of the
-    objective, so it compiles once) then a small jitted optax update. L-BFGS: one jitted
-    function (the line search calls J inside a ``while_loop``).
-    """
+    z: np.ndarray  # (d,) the next iterate
+    state: list  # the optimiser state's leaves (NumPy, in optax's tree order)
+    best_z: np.ndarray  # (d,) the best iterate so far
+    best_grad: np.ndarray  # (d,) its gradient (Adam restarts from it after a rejection)
+    best_J: float  # its J
+    best_invalid: int  # its invalid scenarios (the guard rejects an iterate with more)
+    scale: float  # Adam's step factor: the product of the rejections' backtracks
+    sig_J: float  # the last J that counted as progress (early stopping)
+    since: int  # iterations since that J
+    it: int  # iterations done
+    n_sims: int  # simulations charged so far
+    history: list  # one row (dict) per iteration
+    stopped: str | None  # why the loop ended (None while it runs)
+    wall_s: float  # wall time of the runs this one resumed, s
 
-    def __init__(self, objective: Objective, transform, optimizer: str):
-        self._traces = 0
+    @classmethod
+    def start(cls, z0: np.ndarray, state: list, n_scenarios: int) -> LoopState:
+        """The state before the first iteration."""
+        return cls(
+            z=z0, state=state, best_z=z0, best_grad=np.zeros_like(z0), best_J=math.inf,
+            best_invalid=n_scenarios, scale=1.0, sig_J=math.inf, since=0, it=0, n_sims=0,
+            history=[], stopped=None, wall_s=0.0,
+        )  # fmt: skip
+
+
+class _Outcome(NamedTuple):
+    """One step from the iterate z: the objective at z and the next iterate."""
+
+    z: jax.Array  # (d,) the next iterate
+    state: object  # the optimiser state after the step (an optax pytree)
+    value: jax.Array  # () J(z)
+    grad: jax.Array  # (d,) its gradient
+    aux: dict  # the objective's per-scenario metrics at z
+    n_grads: int  # gradients evaluated (L-BFGS: the line search's steps)
+    cost: int  # simulations charged for the step
+    accepted: bool  # False: Adam rejected z and stepped from the best point instead
+    scale: float  # the step factor after the step
+
+
+class _AdamStep:
+    """Adam: the objective's compiled ``value_and_grad`` (shared with every other use of the
+    objective, so it compiles once) then a small jitted optax update, from z or, when z is
+    rejected (``Settings.monotone``, ``Settings.guard``), from the best point with a fresh
+    state and the step scaled by ``Settings.backtrack``."""
+
+    def __init__(self, objective: Objective, settings: Settings):
+        self.settings = settings
+        self.transform = transform = settings.optimizer_transform()
         self.objective = objective
-        if optimizer == "adam":
-            grad_fn = objective.jitted.value_and_grad
+        self.grad_sims = gradient_sims(objective.mode, objective.n_scenarios)
+        self.worst_cost = self.grad_sims  # the most one step may charge
+        self._traces = 0
 
-            def update(grad, state, z, scale):
-                self._traces += 1
-                updates, state = transform.update(grad, state, z)
-                return z + scale * updates, state
+        def update(grad, state, z, scale):
+            self._traces += 1
+            updates, state = transform.update(grad, state, z)
+            return z + scale * updates, state
 
-            self.grad_fn = grad_fn
-            self.update = jax.jit(update)
-            self._grad_traces = lambda: objective.jitted.traces["value_and_grad"]
-        else:
-            f = _value_with_gradient_rule(objective)
-
-            def step(z, state):
-                self._traces += 1
-                first = ~jnp.isfinite(optax.tree.get(state, "value"))
-                value, grad = optax.value_and_grad_from_state(f)(z, state=state)
-                updates, state = transform.update(
-                    grad, state, z, value=value, grad=grad, value_fn=f
-                )
-                n_grads = optax.tree.get(state, "num_linesearch_steps") + first.astype(int)
-                return optax.apply_updates(z, updates), state, value, grad, None, n_grads
-
-            self.fn = jax.jit(step)
-            self._grad_traces = lambda: 0
-
-    def adam(self, z, state, loop, settings, transform):
-        """Adam: gradient at z, then the update (from z, or from the best point when a
-        monotone run rejects z). Returns (z_new, state, value, grad, aux, n_grads, accepted)."""
-        value, grad, aux = self.grad_fn(z)
-        worse = settings.monotone and float(value) > loop["best_J"]
-        invalid = settings.guard and int(aux["n_invalid"]) > loop["best_invalid"]
-        accepted = not (worse or invalid)
-        if accepted:
-            base_z, base_grad = z, grad
-        else:
-            loop["scale"] *= settings.backtrack
-            base_z, base_grad = jnp.asarray(loop["best_z"]), jnp.asarray(loop["best_grad"])
-            state = jax.tree.map(lambda a: jnp.asarray(np.asarray(a)), transform.init(base_z))
-        z_new, state = self.update(base_grad, state, base_z, np.asarray(loop["scale"], np.float64))
-        return z_new, state, value, grad, aux, 1, accepted
+        self.update = jax.jit(update)
 
     @property
     def traces(self) -> int:
-        """Traces of the step's own jit (and of the objective's gradient, for Adam)."""
-        return self._traces + self._grad_traces()
+        """Traces of the update and of the objective's gradient."""
+        return self._traces + self.objective.jitted.traces["value_and_grad"]
+
+    def __call__(self, z, state, loop: LoopState) -> _Outcome:
+        settings = self.settings
+        value, grad, aux = self.objective.jitted.value_and_grad(z)
+        worse = settings.monotone and float(value) > loop.best_J
+        invalid = settings.guard and int(aux["n_invalid"]) > loop.best_invalid
+        accepted = not (worse or invalid)
+        scale, base_z, base_grad = loop.scale, z, grad
+        if not accepted:
+            scale *= settings.backtrack
+            base_z, base_grad = jnp.asarray(loop.best_z), jnp.asarray(loop.best_grad)
+            state = jax.tree.map(_strong, self.transform.init(base_z))
+        z_new, state = self.update(base_grad, state, base_z, np.asarray(scale, np.float64))
+        return _Outcome(
+            z=z_new, state=state, value=value, grad=grad, aux=aux, n_grads=1,
+            cost=self.grad_sims, accepted=accepted, scale=scale,
+        )  # fmt: skip
+
+
+class _LbfgsStep:
+    """L-BFGS: one jitted function (the zoom line search calls J inside a ``while_loop``),
+    then the objective's metrics at z (one more primal, charged)."""
+
+    def __init__(self, objective: Objective, settings: Settings):
+        self.transform = transform = settings.optimizer_transform()
+        self.objective = objective
+        self.grad_sims = gradient_sims(objective.mode, objective.n_scenarios)
+        self.value_sims = value_sims(objective.n_scenarios)
+        self.worst_cost = self.grad_sims * (1 + settings.max_linesearch_steps) + self.value_sims
+        self._traces = 0
+        f = _value_with_gradient_rule(objective)
+
+        def step(z, state):
+            self._traces += 1
+            first = ~jnp.isfinite(optax.tree.get(state, "value"))
+            value, grad = optax.value_and_grad_from_state(f)(z, state=state)
+            updates, state = transform.update(grad, state, z, value=value, grad=grad, value_fn=f)
+            n_grads = optax.tree.get(state, "num_linesearch_steps") + first.astype(int)
+            return optax.apply_updates(z, updates), state, value, grad, n_grads
+
+        self.fn = jax.jit(step)
+
+    @property
+    def traces(self) -> int:
+        """Traces of the jitted step."""
+        return self._traces
+
+    def __call__(self, z, state, loop: LoopState) -> _Outcome:
+        z_new, state, value, grad, n_grads = self.fn(z, state)
+        _, aux = self.objective.jitted.value(z)
+        cost = self.grad_sims * int(n_grads) + self.value_sims
+        return _Outcome(
+            z=z_new, state=state, value=value, grad=grad, aux=aux, n_grads=int(n_grads),
+            cost=cost, accepted=True, scale=loop.scale,
+        )  # fmt: skip
 
 
 def _value_with_gradient_rule(objective: Objective):
@@ -209,26 +274,22 @@ def _value_with_gradient_rule(objective: Objective):
 def fingerprint(objective: Objective, settings: Settings, z0) -> str:
     """A hash of everything that determines a run (refuses resuming a different one)."""
     o = objective
-    desc = dict(
-        settings=dataclasses.asdict(settings),
-        space=o.space.describe(),
-        config=repr(o.config),
-        objective=dict(
-            weight=o.weight,
-            aggregation=o.aggregation,
-            tau=o.tau,
-            alpha=o.alpha,
-            penalty=o.penalty,
-            rmsv_cap=o.rmsv_cap,
-            cap_weight=o.cap_weight,
-            mode=o.mode,
-        ),
-        z0=[float(v).hex() for v in np.asarray(z0, dtype=float)],
+    return fj.fingerprint(
+        dict(
+            settings=dataclasses.asdict(settings),
+            space=o.space.describe(),
+            config=o.config,
+            objective={name: getattr(o, name) for name in _OBJECTIVE_SETTINGS},
+            z0=np.asarray(z0, dtype=np.float64),
+            params=o.params,
+        )
     )
-    h = hashlib.sha256(json.dumps(desc, sort_keys=True).encode())
-    for leaf in jax.tree.leaves(o.params):
-        h.update(np.ascontiguousarray(np.asarray(leaf, dtype=np.float64)).tobytes())
-    return h.hexdigest()[:16]
+
+
+# The objective's own settings (its fields besides space, config and params).
+_OBJECTIVE_SETTINGS = (
+    "weight", "aggregation", "tau", "alpha", "penalty", "rmsv_cap", "cap_weight", "mode",
+)  # fmt: skip
 
 
 def optimize(
@@ -259,139 +320,122 @@ def optimize(
     z0 = np.asarray(z0, dtype=np.float64)
     if z0.shape != (objective.space.dim,):
         raise ValueError(f"z0 has shape {z0.shape}; allowed: ({objective.space.dim},)")
-    transform = settings.optimizer_transform()
-    step = _Step(objective, transform, settings.optimizer)
+    step = (_LbfgsStep if settings.optimizer == "lbfgs" else _AdamStep)(objective, settings)
     traces_before = step.traces
-    aux_value = objective.jitted.value if settings.optimizer == "lbfgs" else None
-    n = objective.n_scenarios
-    grad_cost = gradient_sims(objective.mode, n)
     key = fingerprint(objective, settings, z0)
-
-    state0 = transform.init(jnp.asarray(z0))
-    state_leaves, state_def = jax.tree_util.tree_flatten(state0)
-    loop = dict(
-        z=z0,
-        state=state_leaves,
-        best_z=z0,
-        best_grad=np.zeros_like(z0),
-        best_J=math.inf,
-        scale=1.0,
-        best_invalid=objective.n_scenarios,
-        wall_s=0.0,
-        sig_J=math.inf,
-        since=0,
-        it=0,
-        n_sims=0,
-        history=[],
-        stopped=None,
-    )
+    state_leaves, treedef = jax.tree_util.tree_flatten(step.transform.init(jnp.asarray(z0)))
+    loop = LoopState.start(z0, [np.asarray(a) for a in state_leaves], objective.n_scenarios)
     if resume and checkpoint is not None and Path(checkpoint).exists():
         loop = _restore(checkpoint, key, state_leaves)
 
-    z = jnp.asarray(loop["z"])
-    # NumPy-backed leaves at every call: no weak types, so a fresh, a resumed and a continuing
-    # run all call the same compiled step (one trace) on the same bits.
-    state = _strong(state_def, loop["state"])
-    history = list(loop["history"])
-    start = time.perf_counter()
     label = label or f"tune {settings.optimizer}"
+    start = time.perf_counter()
     with fj.Progress(settings.iters, label, enabled=progress) as bar:
-        if loop["it"]:
-            bar.update(loop["it"], "(from checkpoint)")
-        while loop["stopped"] is None:
-            if loop["it"] >= settings.iters:
-                loop["stopped"] = "iterations"
+        if loop.it:
+            bar.update(loop.it, "(from checkpoint)")
+        while loop.stopped is None:
+            loop = loop._replace(stopped=_stop_before(loop, settings, step.worst_cost))
+            if loop.stopped is not None:
                 break
-            worst_cost = grad_cost * (
-                1 + settings.max_linesearch_steps if settings.optimizer == "lbfgs" else 1
-            ) + (value_sims(n) if aux_value else 0)
-            if settings.budget is not None and loop["n_sims"] + worst_cost > settings.budget:
-                loop["stopped"] = "budget"
-                break
-            if settings.optimizer == "adam":
-                z_new, state, value, grad, aux, n_grads, accepted = step.adam(
-                    z, state, loop, settings, transform
-                )
-            else:
-                z_new, state, value, grad, aux, n_grads = step.fn(z, state)
-                accepted = True
-            cost = grad_cost * int(n_grads)
-            if aux_value is not None:
-                _, aux = aux_value(z)
-                cost += value_sims(n)
-            value = float(value)
-            loop["n_sims"] += cost
-            row = dict(
-                iter=loop["it"],
-                n_sims=loop["n_sims"],
-                J=value,
-                **_row_metrics(aux),
-                grad_norm=float(jnp.linalg.norm(grad)),
-                n_gradients=int(n_grads),
-                accepted=accepted,
-                step_scale=loop["scale"],
-                z=[float(v) for v in np.asarray(z)],
-            )
-            if value < loop["best_J"]:
-                loop.update(
-                    best_J=value,
-                    best_z=np.asarray(z),
-                    best_grad=np.asarray(grad),
-                    best_invalid=row["n_invalid"],
-                )
-            if value < loop["sig_J"] * (1 - settings.min_delta) or not math.isfinite(loop["sig_J"]):
-                loop["sig_J"], loop["since"] = value, 0
-            else:
-                loop["since"] += 1
-            row["best_J"] = loop["best_J"]
-            row["wall_s"] = loop["wall_s"] + time.perf_counter() - start
-            history.append(row)
-            z = z_new
-            state = _strong(state_def, jax.tree.leaves(state))
-            loop["it"] += 1
-            if settings.patience is not None and loop["since"] >= settings.patience:
-                loop["stopped"] = "early stopping"
-            if settings.optimizer == "lbfgs" and not np.all(np.isfinite(np.asarray(z))):
-                loop["stopped"] = "line search"
-            loop.update(
-                z=np.asarray(z),
-                state=[np.asarray(a) for a in jax.tree.leaves(state)],
-                history=history,
-            )
+            loop, row = _iterate(step, loop, treedef=treedef, settings=settings, start=start)
             if checkpoint is not None:
-                _save(checkpoint, key, {**loop, "wall_s": row["wall_s"]})
+                _save(checkpoint, key, loop._replace(wall_s=row["wall_s"]))
             if on_iteration is not None:
                 on_iteration(row)
             bar.update(
                 1,
-                f"J {value:.4f} RMSE {row['rmse']:.4f} RMSV {row['rmsv_V']:.4f} "
-                f"best {loop['best_J']:.4f} sims {loop['n_sims']}",
+                f"J {row['J']:.4f} RMSE {row['rmse']:.4f} RMSV {row['rmsv_V']:.4f} "
+                f"best {loop.best_J:.4f} sims {loop.n_sims}",
             )
     if checkpoint is not None:
-        loop.update(
-            z=np.asarray(z), state=[np.asarray(a) for a in jax.tree.leaves(state)], history=history
-        )
         _save(checkpoint, key, loop)
     return TuneResult(
-        z=np.asarray(loop["best_z"]),
-        J=float(loop["best_J"]),
-        z_last=np.asarray(z),
-        history=history,
-        n_sims=int(loop["n_sims"]),
-        n_iters=int(loop["it"]),
-        stopped=loop["stopped"],
-        wall_s=history[-1]["wall_s"] if history else 0.0,
+        z=np.asarray(loop.best_z),
+        J=float(loop.best_J),
+        z_last=np.asarray(loop.z),
+        history=loop.history,
+        n_sims=int(loop.n_sims),
+        n_iters=int(loop.it),
+        stopped=loop.stopped,
+        wall_s=loop.history[-1]["wall_s"] if loop.history else 0.0,
         n_traces=step.traces - traces_before,
     )
 
 
-def _strong(treedef, leaves):
-    return jax.tree_util.tree_unflatten(treedef, [jnp.asarray(np.asarray(a)) for a in leaves])
+def _stop_before(loop: LoopState, settings: Settings, worst_cost: int) -> str | None:
+    """Why no further iteration may start: all done, or its cost could pass the budget."""
+    if loop.it >= settings.iters:
+        return "iterations"
+    if settings.budget is not None and loop.n_sims + worst_cost > settings.budget:
+        return "budget"
+    return None
 
 
-def _row_metrics(aux) -> dict:
-    s = summary(aux)
-    return {k: s[k] for k in ("rmse", "rmsv_V", "e_p_deg", "e_f_N", "n_invalid")}
+def _iterate(step, loop: LoopState, *, treedef, settings: Settings, start: float):
+    """One iteration: the step from ``loop.z``, its history row, the best point, the next
+    iterate. Returns ``(loop, row)``; ``start``: this run's ``time.perf_counter()`` at start."""
+    out = step(jnp.asarray(loop.z), _unflatten(treedef, loop.state), loop)
+    row = _row(loop, out)
+    loop = _track_best(loop, row, grad=out.grad, min_delta=settings.min_delta)
+    row.update(best_J=loop.best_J, wall_s=loop.wall_s + time.perf_counter() - start)
+    return _advance(loop, out, row=row, settings=settings), row
+
+
+def _row(loop: LoopState, out: _Outcome) -> dict:
+    """The history row of the iterate the step started from (best J and wall time follow)."""
+    metrics = summary(out.aux)
+    return dict(
+        iter=loop.it,
+        n_sims=loop.n_sims + out.cost,
+        J=float(out.value),
+        **{k: metrics[k] for k in ("rmse", "rmsv_V", "e_p_deg", "e_f_N", "n_invalid")},
+        grad_norm=float(jnp.linalg.norm(out.grad)),
+        n_gradients=out.n_grads,
+        accepted=out.accepted,
+        step_scale=out.scale,
+        z=[float(v) for v in loop.z],
+    )
+
+
+def _track_best(loop: LoopState, row: dict, *, grad, min_delta: float) -> LoopState:
+    """The best point (the iterate of ``row``, its gradient ``grad``), and the last J that
+    counted as progress: one below the previous by a relative ``min_delta`` (early stopping)."""
+    J = row["J"]
+    if J < loop.best_J:
+        loop = loop._replace(
+            best_J=J, best_z=loop.z, best_grad=np.asarray(grad), best_invalid=row["n_invalid"]
+        )
+    if J < loop.sig_J * (1 - min_delta) or not math.isfinite(loop.sig_J):
+        return loop._replace(sig_J=J, since=0)
+    return loop._replace(since=loop.since + 1)
+
+
+def _advance(loop: LoopState, out: _Outcome, *, row: dict, settings: Settings) -> LoopState:
+    """On to the next iterate: counters, history, and whether the run stops here."""
+    z = np.asarray(out.z)
+    stopped = None
+    if settings.patience is not None and loop.since >= settings.patience:
+        stopped = "early stopping"
+    if settings.optimizer == "lbfgs" and not np.all(np.isfinite(z)):
+        stopped = "line search"
+    return loop._replace(
+        z=z,
+        state=[np.asarray(a) for a in jax.tree.leaves(out.state)],
+        scale=out.scale,
+        it=loop.it + 1,
+        n_sims=row["n_sims"],
+        history=[*loop.history, row],
+        stopped=stopped,
+    )
+
+
+def _strong(a) -> jax.Array:
+    """A JAX array of ``a``'s bits, never weakly typed (one trace for every call)."""
+    return jnp.asarray(np.asarray(a))
+
+
+def _unflatten(treedef, leaves):
+    return jax.tree_util.tree_unflatten(treedef, [_strong(a) for a in leaves])
 
 
 # Loop state kept in the checkpoint's JSON record (the arrays go into the NPZ).
@@ -401,18 +445,18 @@ _RECORD_KEYS = (
 )  # fmt: skip
 
 
-def _save(path, key, loop):
-    arrays = {"z": loop["z"], "best_z": loop["best_z"], "best_grad": loop["best_grad"]}
-    arrays.update({f"state_{i}": a for i, a in enumerate(loop["state"])})
+def _save(path, key: str, loop: LoopState) -> None:
+    arrays = {"z": loop.z, "best_z": loop.best_z, "best_grad": loop.best_grad}
+    arrays.update({f"state_{i}": a for i, a in enumerate(loop.state)})
     record = dict(
         fingerprint=key,
-        n_state=len(loop["state"]),
-        **{k: loop[k] for k in _RECORD_KEYS},
+        n_state=len(loop.state),
+        **{k: getattr(loop, k) for k in _RECORD_KEYS},
     )
     save_checkpoint(path, arrays, record)
 
 
-def _restore(path, key, state_template) -> dict:
+def _restore(path, key: str, state_template: list) -> LoopState:
     arrays, record = load_checkpoint(path)
     if record.get("fingerprint") != key:
         raise ValueError(
@@ -424,7 +468,7 @@ def _restore(path, key, state_template) -> dict:
     for got, want in zip(state, state_template):
         if got.shape != np.shape(want) or got.dtype != np.asarray(want).dtype:
             raise ValueError(f"checkpoint {path}: optimiser state does not match this run")
-    return dict(
+    return LoopState(
         z=arrays["z"],
         state=state,
         best_z=arrays["best_z"],

@@ -1,0 +1,113 @@
+"""What ``flexjax tune`` shows: the comparison table, the convergence figure (best J against
+simulations) and the Fig. 7-like transients of the tuned gains."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+
+import flexjax as fj
+import tuning as tu
+
+from .style import RAD2DEG, STYLE, save_figure
+
+METHODS = ("paper", "tuned", "cmaes", "random")
+METHOD_TEXT = {
+    "paper": "Table II",
+    "tuned": "gradient-tuned",
+    "cmaes": "CMA-ES",
+    "random": "random search",
+}
+METHOD_COLOR = {"tuned": "#009E73", "cmaes": "#0072B2", "random": "#E69F00"}
+
+
+def _f(value, width=7, digits=4) -> str:
+    if value is None or (isinstance(value, float) and not math.isfinite(value)):
+        return "-".rjust(width)
+    return f"{value:{width}.{digits}f}"
+
+
+def format_table(results: dict) -> str:
+    """The comparison table (nominal scenario, held-out batch, budget, wall time)."""
+    run = results["run"]
+    n_held = results["held_out"]["paper"]["n"]
+    lines = [
+        f"flexjax tune: {run['mode']}, {fj.get_surface(run['surface']).label}, "
+        f"{run['optimizer']} ({results['tuned_run']['iterations']} iterations, "
+        f"{results['tuned_run']['stopped']}), tuned on "
+        f"{run['n_scenarios_tuning']} scenario(s)"
+        f"{', smoothed model' if run['smoothing'] else ''}, GL history "
+        f"{run['tuning_history_length'] or 'full'}; evaluated on the {run['evaluation']}",
+        "J = RMSE + RMSV; e_p in deg, e_f in N, RMSE = e_p + e_f, RMSV in V",
+        "",
+        f"{'':15} {'nominal scenario':^39} | {f'held-out ({n_held}): mean / worst':^41} |",
+        f"{'method':15} {'J':>7} {'RMSE':>7} {'RMSV':>7} {'e_p':>7} {'e_f':>7} | "
+        f"{'J':>13} {'RMSE':>13} {'RMSV':>13} | {'div':>3} {'reg':>4} "
+        f"{'J(T/4)':>7} {'sims':>6} {'wall':>6}",
+    ]
+    for m in METHODS:
+        r, h, s = results[m], results["held_out"][m], results["step_check"][m]
+        wall = results["wall_s"].get(m)
+        lines.append(
+            f"{METHOD_TEXT[m]:15} {_f(r['J'])} {_f(r['rmse'])} {_f(r['rmsv_V'])} "
+            f"{_f(r['e_p_deg'])} {_f(r['e_f_N'])} | "
+            f"{_f(h['J'], 6, 3)}/{_f(h['J_worst'], 6, 3)} "
+            f"{_f(h['rmse'], 6, 3)}/{_f(h['rmse_worst'], 6, 3)} "
+            f"{_f(h['rmsv_V'], 6, 3)}/{_f(h['rmsv_V_worst'], 6, 3)} | "
+            f"{h['n_diverged']:>3} {h['fraction_regulating']:>4.0%} {_f(s['T/4'])} "
+            f"{results['n_sims'][m]:>6} {'-' if wall is None else f'{wall:.0f}s':>6}"
+        )
+    lines.append(
+        "div: diverged held-out scenarios; reg: held-out share regulating within 2 % of F_d; "
+        "J(T/4): nominal J at step T/4; sims: simulations charged (a forward-mode gradient = "
+        f"{results['run']['gradient_sims'] // results['run']['n_scenarios_tuning']} sims per "
+        "scenario); wall: search time, compile included, summed over resumed runs"
+    )
+    if "training" in results:
+        lines.append(
+            "training batch, mean J: "
+            + ", ".join(f"{METHOD_TEXT[m]} {results['training'][m]['J']:.4f}" for m in METHODS)
+        )
+    tuned = results["tuned"]["params"]
+    lines.append("tuned: " + ", ".join(f"{k} = {v:.4g}" for k, v in tuned.items()))
+    return "\n".join(lines)
+
+
+def plot_convergence(results: dict, out: Path) -> Path:
+    """Best J (tuning objective) against simulations for the three methods."""
+    import matplotlib.pyplot as plt
+
+    with plt.rc_context(STYLE):
+        fig, ax = plt.subplots(figsize=(5.0, 3.4), layout="constrained")
+        for method, points in results["convergence"].items():
+            if not points:
+                continue
+            sims, best = np.asarray(points, dtype=float).T
+            ax.step(sims, best, where="post", color=METHOD_COLOR[method], label=METHOD_TEXT[method])
+        ax.axhline(
+            results["tuning_objective_J"]["paper"], color="0.5", ls=":", lw=1.0, label="Table II"
+        )
+        ax.set_xlabel("simulations (cost model of tuning/_cost.py)")
+        ax.set_ylabel("best J so far (tuning objective)")
+        ax.legend(frameon=False)
+        ax.set_title(f"{results['run']['mode']} tuning, {results['run']['surface']}", loc="left")
+    return save_figure(fig, out)
+
+
+def plot_transients(space, points: dict, *, base, config, out: Path) -> Path:
+    """Fig. 7-like panels on the nominal scenario: Table II, the gradient-tuned gains and the
+    CMA-ES gains (exact model, full memory)."""
+    from .fig7 import plot_panels
+
+    shown = ("paper", "tuned", "cmaes")
+    runs = {METHOD_TEXT[m]: tu.series_of(space, points[m], base, config) for m in shown}
+    fig = plot_panels(
+        runs,
+        float(base.impedance.F_d),
+        theta_c_deg=float(base.environment.theta_c) * RAD2DEG,
+        labels={k: k for k in runs},
+        title="Table II, gradient-tuned and CMA-ES gains (nominal scenario)",
+    )
+    return save_figure(fig, out)
