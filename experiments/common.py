@@ -1,20 +1,18 @@
-"""Helpers shared by the experiment scripts: x64, atomic output files, the paper's values,
-the surfaces' names and colours, parameter overrides and one-run metrics as plain dicts."""
+"""Helpers shared by the experiment commands: x64, the paper's values, the surfaces' names,
+parameter overrides, one run and its record and metrics as plain dicts."""
 
 from __future__ import annotations
 
-import contextlib
-import json
 import math
-import os
-import tempfile
-from collections.abc import Iterator, Mapping
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 import jax
 import numpy as np
 
 import flexjax as fj
+
+from .options import make_config
 
 RESULTS_DIR = Path("results")
 """Default output folder (relative to the working directory; git-ignored)."""
@@ -29,32 +27,31 @@ PAPER_TABLE3: dict[str, dict[str, float]] = {
     "pi_lambda_d_mu": {"e_p_deg": 0.2849, "e_f_N": 0.3056, "rmse": 0.5905, "rmsv_V": 2.0568},
 }
 
-# Names in plain text (terminal) and mathtext (figures), one colour and line style per
-# surface (Okabe-Ito palette, distinguishable in colour-blind vision and in grey print).
-SURFACE_TEXT = {"pd": "PD", "pid": "PID", "pd_mu": "PD^mu", "pi_lambda_d_mu": "PI^lambda D^mu"}
-SURFACE_TEX = {
-    "pd": "PD",
-    "pid": "PID",
-    "pd_mu": r"PD$^{\mu}$",
-    "pi_lambda_d_mu": r"PI$^{\lambda}$D$^{\mu}$",
-}
-SURFACE_COLOR = {"pd": "#0072B2", "pid": "#E69F00", "pd_mu": "#009E73", "pi_lambda_d_mu": "#CC79A7"}
-SURFACE_STYLE = {"pd": "-", "pid": "--", "pd_mu": "-.", "pi_lambda_d_mu": (0, (1.2, 1.2))}
 
-# The metric fields written by the experiments (Metrics minus the saturated-sample count).
-METRIC_KEYS = (
-    "e_p_deg",
-    "e_f_N",
-    "rmse",
-    "rmsv_V",
-    "t_contact_s",
-    "f_steady_N",
-    "u_max_V",
-    "status",
-)
+def surface_text(name: str) -> str:
+    """A surface's name in plain text (terminal): its registered label, else ``name``."""
+    try:
+        return fj.get_surface(name).label
+    except ValueError:
+        return name
 
-# One run (flexjax simulate): the same and the number of saturated samples.
-RUN_METRIC_KEYS = (*METRIC_KEYS[:-1], "n_saturated", "status")
+
+def surface_tex(name: str) -> str:
+    """A surface's name in mathtext (figures): its registered ``tex``, else ``name``."""
+    try:
+        return fj.get_surface(name).tex
+    except ValueError:
+        return name
+
+
+# The built-in surfaces' names in plain text and in mathtext.
+SURFACE_TEXT = {name: surface_text(name) for name in SURFACES}
+SURFACE_TEX = {name: surface_tex(name) for name in SURFACES}
+
+# One run's metrics (flexjax simulate): every Metrics field, ``status`` as its name; the
+# experiments' rows leave out the saturated-sample count.
+RUN_METRIC_KEYS = tuple(fj.Metrics._fields)
+METRIC_KEYS = tuple(key for key in RUN_METRIC_KEYS if key != "n_saturated")
 
 # Command-line / override name -> (Params group, field names it sets). The plant entries
 # change the TRUE plant only: the controller's nominal model keeps the preset (SPEC).
@@ -81,52 +78,6 @@ PARAMETERS: dict[str, tuple[str, tuple[str, ...]]] = {
 def enable_x64() -> None:
     """Turn on 64-bit JAX (needed by Config(dtype="float64"), the default)."""
     jax.config.update("jax_enable_x64", True)
-
-
-@contextlib.contextmanager
-def atomic_output(path: str | os.PathLike) -> Iterator[Path]:
-    """Yield a temporary path beside ``path``; on success move it onto ``path``.
-
-    A reader never sees a half-written file, and a failed run leaves the old file intact.
-    """
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    os.close(fd)
-    try:
-        yield Path(tmp)
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes 0600; give the usual permissions
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(FileNotFoundError):
-            os.unlink(tmp)
-        raise
-
-
-def _json_ready(value):
-    """Plain JSON types; non-finite floats become null (JSON has no NaN)."""
-    if isinstance(value, Mapping):
-        return {str(k): _json_ready(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_json_ready(v) for v in value]
-    if isinstance(value, (bool, np.bool_)):
-        return bool(value)
-    if isinstance(value, (int, np.integer)):
-        return int(value)
-    if isinstance(value, (float, np.floating)):
-        value = float(value)
-        return value if math.isfinite(value) else None
-    return value
-
-
-def write_json(path: str | os.PathLike, data) -> Path:
-    """Write ``data`` as indented JSON, atomically (temporary file + ``os.replace``)."""
-    text = json.dumps(_json_ready(data), indent=2, allow_nan=False) + "\n"
-    with atomic_output(path) as tmp:
-        tmp.write_text(text)
-    return Path(path)
 
 
 def metrics_dict(metrics: fj.Metrics, keys=METRIC_KEYS) -> dict:
@@ -161,66 +112,64 @@ def apply_overrides(params: fj.Params, overrides: Mapping[str, float]) -> fj.Par
     return params.replace(**changes) if changes else params
 
 
-def make_config(
-    surface: str = "pd_mu",
-    *,
-    observer: bool = True,
-    history_length: int | None = None,
-    dtype: str = "float64",
-    horizon: float | None = None,
-) -> fj.Config:
-    """A Config; with a horizon shorter than the paper's 10 s the metric windows
-    (t_c = 3, t_p = 4.5, t_steady = 8 s) are clipped to it."""
-    base = fj.Config()
-    changes = dict(surface=surface, observer=observer, history_length=history_length, dtype=dtype)
-    if horizon is not None:
-        changes["horizon"] = horizon
-        if isinstance(horizon, (int, float)) and math.isfinite(horizon) and horizon > 0:
-            for name in ("t_c", "t_p", "t_steady"):
-                changes[name] = min(getattr(base, name), float(horizon))
-    return fj.Config(**changes)
-
-
 def series_numpy(series: fj.Series) -> dict[str, np.ndarray]:
     """A Series as a dict of float64 NumPy arrays."""
     return {k: np.asarray(v, dtype=np.float64) for k, v in series._asdict().items()}
+
+
+def scenario(params: fj.Params | None, dtype: str) -> fj.Params:
+    """``params`` (default: the paper preset); a float64 run turns on 64-bit JAX first."""
+    if dtype == "float64":
+        enable_x64()
+    return fj.preset("paper") if params is None else params
 
 
 def run_single(
     overrides: Mapping[str, float] | None = None,
     *,
     surface: str = "pd_mu",
-    observer: bool = True,
-    history_length: int | None = None,
     dtype: str = "float64",
-    horizon: float | None = None,
     series: bool = False,
     params: fj.Params | None = None,
+    **options,
 ) -> tuple[fj.Params, fj.Config, fj.Result]:
-    """One simulation of ``params`` (default: the paper preset) with ``overrides`` applied.
+    """One simulation of ``params`` (default: the paper preset) with ``overrides`` applied;
+    ``options`` are those of :func:`~experiments.options.make_config`.
 
     Returns the parameters and config actually used, and the flexjax Result.
     """
-    if dtype == "float64":
-        enable_x64()
-    params = fj.preset("paper") if params is None else params
-    params = apply_overrides(params, overrides or {})
-    config = make_config(
-        surface, observer=observer, history_length=history_length, dtype=dtype, horizon=horizon
-    )
+    params = apply_overrides(scenario(params, dtype), overrides or {})
+    config = make_config(surface, dtype=dtype, **options)
     return params, config, fj.simulate(params, config, series=series)
+
+
+def run_surfaces(
+    surfaces: Sequence[str],
+    params: fj.Params | None = None,
+    *,
+    dtype: str = "float64",
+    series: bool = False,
+    **options,
+) -> dict[str, fj.Result]:
+    """One simulation of ``params`` (default: the paper preset) per surface, in order;
+    ``options`` are those of :func:`~experiments.options.make_config`."""
+    params = scenario(params, dtype)
+    return {
+        surface: fj.simulate(params, make_config(surface, dtype=dtype, **options), series=series)
+        for surface in surfaces
+    }
+
+
+def config_record(config: fj.Config) -> dict:
+    """The static choices that identify a run in its JSON (the horizon as ``horizon_s``)."""
+    fields = fj.config_to_dict(config)
+    record = {key: fields[key] for key in ("surface", "observer", "history_length", "dtype")}
+    return {**record, "horizon_s": fields["horizon"]}
 
 
 def run_record(config: fj.Config, overrides: Mapping[str, float]) -> dict:
     """What identifies a run in its JSON: static choices and the changed parameters."""
-    return {
-        "surface": config.surface,
-        "observer": config.observer,
-        "history_length": config.history_length,
-        "dtype": config.dtype,
-        "horizon_s": config.horizon,
-        "parameters": dict(overrides),
-    }
+    return {**config_record(config), "parameters": dict(overrides)}
 
 
 METRIC_UNITS = {
@@ -240,7 +189,7 @@ def format_run(run: Mapping) -> str:
     """One line describing a run: surface, observer, history, dtype, horizon, overrides."""
     history = run.get("history_length")
     parts = [
-        SURFACE_TEXT.get(run["surface"], run["surface"]),
+        surface_text(run["surface"]),
         f"observer {'on' if run.get('observer', True) else 'off'}",
         f"GL history {'full' if history is None else history}",
         str(run.get("dtype", "float64")),

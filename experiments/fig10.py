@@ -4,7 +4,7 @@ k_e* in {1, 3, 5, 10, 20, 30, 100} N/m (the paper's design uses 10), PD^mu SMC w
 observer, k_e = 100 N/m: (a) tip angle against theta_d, (b) contact force against F_d,
 (c) control voltage, (d) sliding surface sigma. Writes the PNG (its data as NPZ beside it)
 and a JSON of per-scenario metrics from one ``flexjax.simulate_batch``; prints a verdict
-per claim. Run ``flexjax fig10 [--out PATH] [--json PATH] [--surface S]``.
+per claim. Run ``flexjax fig10 [--out PATH] [--json PATH] [--surface S] [--values X ...]``.
 
 Under our reading (SPEC, "What to expect") the paper's robustness claim for k_e* does not
 hold: a soft hypothetical object (k_e* = 1) diverges, k_e* = 3 saturates the amplifier, and
@@ -14,20 +14,12 @@ kappa = k_e* l, far below F_d; k_e* = 20 is still creeping up at t_f.
 
 from __future__ import annotations
 
-import sys
-from collections.abc import Sequence
-from pathlib import Path
-
-import flexjax as fj
-
 from . import sweep as sw
-from .common import RESULTS_DIR
-from .plotting import RAD2DEG, Panel, sigma_label
+from .figures import SweepFigure, off_scale
+from .plotting import Panel, sigma_label
+from .style import RAD2DEG
 
-FIGURE = "Fig. 10"
 NAME = "k_e_star"
-VALUES = (1.0, 3.0, 5.0, 10.0, 20.0, 30.0, 100.0)
-DEFAULT_OUT = RESULTS_DIR / "fig10.png"
 
 
 def panels(surface: str) -> tuple[Panel, ...]:
@@ -46,7 +38,7 @@ def claims(sweep: sw.Sweep) -> list[dict]:
     bad = [
         sw.value_text(NAME, sweep.values[NAME][i]) + f": {o.note}"
         for i, o in enumerate(sweep.outcomes)
-        if o.tag in ("diverged", "saturated")
+        if off_scale(o)
     ]
     return [
         sw.claim(
@@ -68,48 +60,13 @@ def claims(sweep: sw.Sweep) -> list[dict]:
     ]
 
 
-def run_fig10(
-    values: Sequence[float] = VALUES,
-    *,
-    out: str | Path = DEFAULT_OUT,
-    json_path: str | Path | None = None,
-    surface: str = "pd_mu",
-    observer: bool = True,
-    history_length: int | None = None,
-    dtype: str = "float64",
-    horizon: float | None = None,
-    params: fj.Params | None = None,
-) -> dict:
-    """Simulate, plot and save Fig. 10; returns the JSON data (``scenarios``: one row per
-    k_e* with ``k_e_star``, the metrics, ``status``, ``outcome``, ``note``; ``claims``)."""
-    sweep = sw.run_sweep(
-        {NAME: values},
-        params=params,
-        surface=surface,
-        observer=observer,
-        history_length=history_length,
-        dtype=dtype,
-        horizon=horizon,
-    )
-    k_e = float(sweep.params.environment.k_e)
-    return sw.finish_figure(
-        FIGURE,
-        sweep,
-        title=f"Hypothetical object stiffness, $k_e$ = {k_e:g} N/m; {sw.describe(sweep.config)}",
-        curves=sw.sweep_curves(sweep, NAME),
-        panels=panels(surface),
-        claims=claims(sweep),
-        out=out,
-        json_path=json_path,
-    )
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    """``python -m experiments.fig10``: the same as ``flexjax fig10``."""
-    from .cli import main as cli_main
-
-    return cli_main(["fig10", *(sys.argv[1:] if argv is None else argv)])
-
-
-if __name__ == "__main__":  # pragma: no cover
-    raise SystemExit(main())
+SPEC = SweepFigure(
+    command="fig10",
+    name=NAME,
+    values=(1.0, 3.0, 5.0, 10.0, 20.0, 30.0, 100.0),
+    title="Hypothetical object stiffness",
+    held="k_e",
+    panels=panels,
+    claims=claims,
+)
+add_arguments, run = SPEC.add_arguments, SPEC.run

@@ -12,8 +12,8 @@ JSON (``max_free_deviation_deg`` and one row per scenario) from one
 
 from __future__ import annotations
 
+import argparse
 import dataclasses
-import sys
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -21,9 +21,11 @@ import numpy as np
 
 import flexjax as fj
 
+from . import figures
 from . import sweep as sw
-from .common import RESULTS_DIR
-from .plotting import RAD2DEG, Curve, Panel
+from .common import RESULTS_DIR, scenario
+from .plotting import Panel
+from .style import RAD2DEG
 
 FIGURE = "Fig. 11"
 NAMES = ("m", "v")
@@ -52,6 +54,18 @@ M_COLORS = {-1: "#0072B2", 0: "#000000", 1: "#D55E00"}
 V_STYLES = {-1: "--", 0: "-", 1: (0, (1.2, 1.2))}
 
 
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    figures.add_figure_options(parser, "fig11")
+    parser.add_argument(
+        "--spread", type=float, default=SPREAD, metavar="R",
+        help=f"relative spread of m and v around the nominal values (default: {SPREAD:g})",
+    )  # fmt: skip
+
+
+def run(args: argparse.Namespace) -> None:
+    figures.print_report(run_fig11(spread=args.spread, **figures.figure_options(args)))
+
+
 def level_values(params: fj.Params, name: str, spread: float, levels: Sequence[float]):
     """The values nominal * (1 + level * spread), the extremes via ``fj.relative_range``."""
     low, high = fj.relative_range(params, name, -spread, spread)
@@ -71,32 +85,22 @@ def run_fig11(
     spread: float = SPREAD,
     out: str | Path = DEFAULT_OUT,
     json_path: str | Path | None = None,
-    surface: str = "pd_mu",
-    observer: bool = True,
-    history_length: int | None = None,
     dtype: str = "float64",
-    horizon: float | None = None,
     params: fj.Params | None = None,
+    **run_options,
 ) -> dict:
     """Simulate, plot and save Fig. 11; returns the JSON data: ``max_free_deviation_deg``
     (max over the scenarios and t <= t_c of |theta_t - theta_t(nominal)|, deg), where it
     happens, ``scenarios`` (``m``, ``v``, the metrics, ``status``, ``outcome``, ``note``,
     ``free_deviation_deg``) and ``claims``. ``levels`` are multiples of ``spread`` and
-    must include 0 (the nominal run)."""
+    must include 0 (the nominal run). ``run_options``: ``surface``, ``observer``,
+    ``history_length``, ``horizon``."""
     levels = [float(lv) for lv in levels]
     if 0.0 not in levels:
         raise ValueError(f"levels = {levels!r} must include 0 (the nominal run)")
-    params = fj.preset("paper") if params is None else params
+    params = scenario(params, dtype)
     values = {name: level_values(params, name, spread, levels) for name in NAMES}
-    sweep = sw.run_sweep(
-        values,
-        params=params,
-        surface=surface,
-        observer=observer,
-        history_length=history_length,
-        dtype=dtype,
-        horizon=horizon,
-    )
+    sweep = sw.run_sweep(values, params=params, dtype=dtype, **run_options)
     grid = [(a, b) for a in levels for b in levels]  # fj.grid order: m slowest
     nominal = grid.index((0.0, 0.0))
     t = sweep.series[0]["t"]
@@ -116,18 +120,12 @@ def run_fig11(
         label = f"{_level_text('$m$', lm, spread)}, {_level_text('$v$', lv, spread)}"
         if outcome.tag != "regulates":
             label += f": {outcome.note}"
-        curves.append(
-            Curve(
-                label,
-                sweep.series[i],
-                color=M_COLORS.get(int(np.sign(lm)), "0.5"),
-                style=V_STYLES.get(int(np.sign(lv)), "-"),
-                on_scale=outcome.tag not in ("diverged", "saturated"),
-                end=outcome.end,
-                extra={"deviation": deviations[i]},
-                width=1.6 if i == nominal else 1.1,
-            )
-        )
+        curve = figures.outcome_curve(
+            label, sweep.series[i], outcome, color=M_COLORS.get(int(np.sign(lm)), "0.5"),
+            style=V_STYLES.get(int(np.sign(lv)), "-"), extra={"deviation": deviations[i]},
+            width=1.6 if i == nominal else 1.1,
+        )  # fmt: skip
+        curves.append(curve)
     t_c = float(sweep.config.t_c)
     peak_at = {**sweep.value(worst), "t_s": float(t[k_worst])}
 
@@ -147,25 +145,17 @@ def run_fig11(
         )  # fmt: skip
 
     claims = _claims(sweep, grid, peaks, worst, peak_at)
-    return sw.finish_figure(
-        FIGURE,
-        sweep,
-        title=f"Payload and viscous friction, ±{spread * 100:g} %; {sw.describe(sweep.config)}",
-        curves=curves,
-        panels=panels,
-        claims=claims,
-        out=out,
-        json_path=json_path,
-        rows=rows,
-        extra={
-            "max_free_deviation_deg": peaks[worst],
-            "max_free_deviation_at": peak_at,
-            "paper_max_free_deviation_deg": PAPER_DEVIATION_DEG,
-            "free_motion_until_s": t_c,
-        },
-        ncol=3,
-        decorate=decorate,
-    )
+    title = f"Payload and viscous friction, ±{spread * 100:g} %; {figures.describe(sweep.config)}"
+    extra = {
+        "max_free_deviation_deg": peaks[worst],
+        "max_free_deviation_at": peak_at,
+        "paper_max_free_deviation_deg": PAPER_DEVIATION_DEG,
+        "free_motion_until_s": t_c,
+    }
+    return figures.finish_figure(
+        FIGURE, sweep, title=title, curves=curves, panels=panels, claims=claims, out=out,
+        json_path=json_path, rows=rows, extra=extra, ncol=3, decorate=decorate,
+    )  # fmt: skip
 
 
 def _claims(sweep: sw.Sweep, grid, peaks, worst, peak_at) -> list[dict]:
@@ -217,14 +207,3 @@ def _claims(sweep: sw.Sweep, grid, peaks, worst, peak_at) -> list[dict]:
             sweep, "section 6.4: the control voltage never exceeds the amplifier saturation"
         ),
     ]
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    """``python -m experiments.fig11``: the same as ``flexjax fig11``."""
-    from .cli import main as cli_main
-
-    return cli_main(["fig11", *(sys.argv[1:] if argv is None else argv)])
-
-
-if __name__ == "__main__":  # pragma: no cover
-    raise SystemExit(main())

@@ -14,18 +14,18 @@ compensates the link's coupling torque and the Coulomb friction, so u stays near
 
 from __future__ import annotations
 
-import sys
-from collections.abc import Sequence
+import argparse
 from pathlib import Path
 
 import numpy as np
 
 import flexjax as fj
 
+from . import figures
 from . import sweep as sw
-from .common import RESULTS_DIR, SURFACE_TEX, SURFACE_TEXT
+from .common import RESULTS_DIR, surface_tex, surface_text
 from .fig10 import panels
-from .plotting import RAD2DEG, Curve
+from .style import RAD2DEG
 
 FIGURE = "Fig. 12"
 DEFAULT_OUT = RESULTS_DIR / "fig12.png"
@@ -36,9 +36,17 @@ STYLES = {True: "-", False: "--"}
 MIN_SWITCH_S = 0.005  # chattering: sigma changing sign again within 5 samples
 
 
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    figures.add_figure_options(parser, "fig12", observer=False)
+
+
+def run(args: argparse.Namespace) -> None:
+    figures.print_report(run_fig12(**figures.figure_options(args)))
+
+
 def controller_name(surface: str, observer: bool, tex: bool = False) -> str:
-    names = SURFACE_TEX if tex else SURFACE_TEXT
-    return f"{names[surface]} SMC + observer" if observer else "conventional SMC (no observer)"
+    name = surface_tex(surface) if tex else surface_text(surface)
+    return f"{name} SMC + observer" if observer else "conventional SMC (no observer)"
 
 
 def switching(series) -> tuple[int, float]:
@@ -54,24 +62,14 @@ def run_fig12(
     out: str | Path = DEFAULT_OUT,
     json_path: str | Path | None = None,
     surface: str = "pd_mu",
-    history_length: int | None = None,
-    dtype: str = "float64",
-    horizon: float | None = None,
     params: fj.Params | None = None,
+    **run_options,
 ) -> dict:
     """Simulate, plot and save Fig. 12; returns the JSON data (``scenarios``: one row per
     controller with ``controller``, ``observer``, the metrics, ``status``, ``outcome``,
-    ``note``; ``claims``)."""
+    ``note``; ``claims``). ``run_options``: ``history_length``, ``dtype``, ``horizon``."""
     sweeps = {
-        observer: sw.run_sweep(
-            {},
-            params=params,
-            surface=surface,
-            observer=observer,
-            history_length=history_length,
-            dtype=dtype,
-            horizon=horizon,
-        )
+        observer: sw.run_sweep({}, params=params, surface=surface, observer=observer, **run_options)
         for observer in (True, False)
     }
     rows, curves = [], []
@@ -86,17 +84,9 @@ def run_fig12(
         )
         label = controller_name(surface, observer, tex=True)
         if outcome.tag != "regulates":
-            label += f": {sw.tex_note(outcome.note)}"
-        curves.append(
-            Curve(
-                label,
-                sweep.series[0],
-                color=COLORS[observer],
-                style=STYLES[observer],
-                on_scale=outcome.tag not in ("diverged", "saturated"),
-                end=outcome.end,
-            )
-        )
+            label += f": {figures.tex_note(outcome.note)}"
+        look = dict(color=COLORS[observer], style=STYLES[observer])
+        curves.append(figures.outcome_curve(label, sweep.series[0], outcome, **look))
     on = sweeps[True]
     breakaway = float(on.params.plant.gamma_c) / float(on.params.plant.K)
 
@@ -110,21 +100,14 @@ def run_fig12(
         )  # fmt: skip
 
     record = {**on.record(), "observer": [True, False], "swept": ["controller"]}
-    return sw.finish_figure(
-        FIGURE,
-        on,
-        title=f"Disturbance observer on and off, $k_e$ = "
-        f"{float(on.params.environment.k_e):g} N/m; {sw.describe(on.config, observer=False)}",
-        curves=curves,
-        panels=panels(surface),
-        claims=claims(sweeps[True], sweeps[False]),
-        out=out,
-        json_path=json_path,
-        rows=rows,
-        record=record,
-        ncol=1,
-        decorate=decorate,
-    )
+    k_e = float(on.params.environment.k_e)
+    described = figures.describe(on.config, observer=False)
+    title = f"Disturbance observer on and off, $k_e$ = {k_e:g} N/m; {described}"
+    return figures.finish_figure(
+        FIGURE, on, title=title, curves=curves, panels=panels(surface),
+        claims=claims(sweeps[True], sweeps[False]), out=out, json_path=json_path, rows=rows,
+        record=record, ncol=1, decorate=decorate,
+    )  # fmt: skip
 
 
 def claims(on: sw.Sweep, off: sw.Sweep) -> list[dict]:
@@ -195,14 +178,3 @@ def claims(on: sw.Sweep, off: sw.Sweep) -> list[dict]:
             f"{gap * 1e3:.0f} ms (criterion: not within {MIN_SWITCH_S * 1e3:.0f} ms)",
         ),
     ]
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    """``python -m experiments.fig12``: the same as ``flexjax fig12``."""
-    from .cli import main as cli_main
-
-    return cli_main(["fig12", *(sys.argv[1:] if argv is None else argv)])
-
-
-if __name__ == "__main__":  # pragma: no cover
-    raise SystemExit(main())

@@ -7,35 +7,20 @@ plotted data as an NPZ beside it. Run ``flexjax fig7 [--out PATH]``.
 
 from __future__ import annotations
 
-import sys
+import argparse
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
-import matplotlib
+import matplotlib.pyplot as plt
+import numpy as np
 
-matplotlib.use("Agg")
+import flexjax as fj
 
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-
-import flexjax as fj  # noqa: E402
-
-from .common import (  # noqa: E402
-    RESULTS_DIR,
-    SURFACE_COLOR,
-    SURFACE_STYLE,
-    SURFACE_TEX,
-    SURFACES,
-    atomic_output,
-    enable_x64,
-    make_config,
-    series_numpy,
-)
+from . import options
+from .common import RESULTS_DIR, SURFACES, run_surfaces, series_numpy, surface_tex
+from .style import FIGSIZE, RAD2DEG, REF, STYLE, save_figure, surface_color, surface_line
 
 DEFAULT_OUT = RESULTS_DIR / "fig7.png"
-RAD2DEG = 180.0 / np.pi
-DPI = 200
-FIGSIZE = (7.2, 5.0)  # in: two-column journal width
 
 # Quantities of the four panels: (series key, scale, panel title, y label).
 PANELS = (
@@ -47,44 +32,28 @@ PANELS = (
 
 INSET_FROM = 4.5  # s, start of the e_f window t_p: the inset of (b) zooms on it
 
-# Reference curves (desired trajectory, F_d): wide and light, under the runs, over the grid.
-REF = dict(color="0.6", lw=2.6, alpha=0.55, solid_capstyle="butt", zorder=1.6)
 
-STYLE = {
-    "font.size": 8.5,
-    "axes.titlesize": 9,
-    "axes.labelsize": 8.5,
-    "legend.fontsize": 8,
-    "xtick.labelsize": 7.5,
-    "ytick.labelsize": 7.5,
-    "axes.grid": True,
-    "grid.color": "0.88",
-    "grid.linewidth": 0.6,
-    "axes.linewidth": 0.7,
-    "axes.spines.top": False,
-    "axes.spines.right": False,
-    "lines.linewidth": 1.25,
-    "mathtext.fontset": "dejavusans",
-}
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--out", type=Path, default=DEFAULT_OUT, metavar="PATH",
+        help=f"PNG to write, the data beside it as .npz (default: {DEFAULT_OUT})",
+    )  # fmt: skip
+    options.add_surfaces(parser)
+    options.add_run_options(parser)
+
+
+def run(args: argparse.Namespace) -> None:
+    png, npz = make_fig7(args.out, surfaces=args.surfaces, **options.run_options(args))
+    print(f"wrote {png}\nwrote {npz}")
 
 
 def run_fig7(
-    params: fj.Params | None = None,
-    *,
-    surfaces: Sequence[str] = SURFACES,
-    observer: bool = True,
-    history_length: int | None = None,
-    dtype: str = "float64",
+    params: fj.Params | None = None, *, surfaces: Sequence[str] = SURFACES, **run_options
 ) -> dict[str, dict[str, np.ndarray]]:
-    """Time series of each surface (``{surface: {series name: float64 array}}``)."""
-    if dtype == "float64":
-        enable_x64()
-    params = fj.preset("paper") if params is None else params
-    runs = {}
-    for surface in surfaces:
-        config = make_config(surface, observer=observer, history_length=history_length, dtype=dtype)
-        runs[surface] = series_numpy(fj.simulate(params, config, series=True).series)
-    return runs
+    """Time series of each surface (``{surface: {series name: float64 array}}``);
+    ``run_options``: ``observer``, ``history_length``, ``dtype``, as ``flexjax.Config``."""
+    results = run_surfaces(surfaces, params, series=True, **run_options)
+    return {surface: series_numpy(r.series) for surface, r in results.items()}
 
 
 def plot_panels(
@@ -99,7 +68,7 @@ def plot_panels(
 
     ``F_d`` (N) is drawn in (b), the wall angle ``theta_c_deg`` (if given) in (a).
     """
-    labels = dict(SURFACE_TEX if labels is None else labels)
+    labels = {name: surface_tex(name) for name in runs} if labels is None else dict(labels)
     first = next(iter(runs.values()))
     t = first["t"]
     with plt.rc_context(STYLE):
@@ -143,8 +112,8 @@ def _plot_runs(ax, runs, key, scale, labels) -> None:
         ax.plot(
             run["t"],
             run[key] * scale,
-            color=SURFACE_COLOR.get(name),
-            ls=SURFACE_STYLE.get(name, "-"),
+            color=surface_color(name),
+            ls=surface_line(name),
             label=labels.get(name, name),
             zorder=2,
         )
@@ -169,15 +138,6 @@ def _zoom(ax, runs, key, level: float, t_from: float) -> None:
         inset.spines[side].set_visible(True)
 
 
-def save_figure(fig, out: str | Path) -> Path:
-    """Save ``fig`` as PNG at :data:`DPI`, atomically, and close it."""
-    out = Path(out)
-    with atomic_output(out) as tmp:
-        fig.savefig(tmp, format="png", dpi=DPI)
-    plt.close(fig)
-    return out
-
-
 def save_data(runs: Mapping[str, Mapping[str, np.ndarray]], F_d: float, out: str | Path) -> Path:
     """The plotted data as NPZ: ``t``, ``theta_d_deg``, ``F_d``, ``surfaces`` and, per
     surface, ``<surface>__theta_t_deg``, ``__F_e_N``, ``__Gamma_l_Nm``, ``__u_V``."""
@@ -193,9 +153,7 @@ def save_data(runs: Mapping[str, Mapping[str, np.ndarray]], F_d: float, out: str
     for name, run in runs.items():
         for key, scale, _, _ in PANELS:
             data[f"{name}__{key}_{units[key]}"] = run[key] * scale
-    with atomic_output(out) as tmp, open(tmp, "wb") as fh:
-        np.savez(fh, **data)
-    return out
+    return fj.save_npz_atomic(out, **data)
 
 
 def save_run_plot(
@@ -225,14 +183,3 @@ def make_fig7(
     png = save_figure(fig, out)
     npz = save_data(runs, F_d, Path(out).with_suffix(".npz"))
     return png, npz
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    """``python -m experiments.fig7``: the same as ``flexjax fig7``."""
-    from .cli import main as cli_main
-
-    return cli_main(["fig7", *(sys.argv[1:] if argv is None else argv)])
-
-
-if __name__ == "__main__":  # pragma: no cover
-    raise SystemExit(main())

@@ -4,7 +4,7 @@ k_e in {10, 30, 100, 300, 1000} N/m at v_e = 1 N s/m, PD^mu SMC with the observe
 (a) contact force against F_d, (b) detail of (a) around the collision, (c) control voltage,
 (d) detail of (c). Writes the PNG (its plotted data as NPZ beside it) and a JSON of
 per-scenario metrics from one ``flexjax.simulate_batch``; prints a verdict per claim of
-the paper. Run ``flexjax fig8 [--out PATH] [--json PATH] [--surface S]``.
+the paper. Run ``flexjax fig8 [--out PATH] [--json PATH] [--surface S] [--values X ...]``.
 
 Under our reading (SPEC, "What to expect") the softest environment does not regulate: with
 k_e = 10 N/m the force F_d needs a motor angle beyond theta_d + F_d/kappa and the loop
@@ -13,22 +13,15 @@ settles on the second equilibrium F = kappa (theta_l - theta_d) at about 2 N.
 
 from __future__ import annotations
 
-import sys
+import functools
 from collections.abc import Sequence
-from pathlib import Path
 
 import numpy as np
 
-import flexjax as fj
-
 from . import sweep as sw
-from .common import RESULTS_DIR
+from .figures import SweepFigure
 from .plotting import Panel
 
-FIGURE = "Fig. 8"
-NAME = "k_e"
-VALUES = (10.0, 30.0, 100.0, 300.0, 1000.0)
-DEFAULT_OUT = RESULTS_DIR / "fig8.png"
 DETAIL = (2.95, 3.45)  # s: the collision (contact at 3 s)
 
 PANELS = (
@@ -55,8 +48,9 @@ def _non_increasing(values: Sequence[float], tol: float) -> bool:
     return all(b <= a + tol for a, b in zip(values, values[1:]))
 
 
-def environment_claims(sweep: sw.Sweep, name: str, words: str) -> list[dict]:
-    """The claims of section 6.2 for a sweep of ``name`` (k_e or v_e); ``words`` names it."""
+def environment_claims(sweep: sw.Sweep, words: str) -> list[dict]:
+    """The claims of section 6.2 for a sweep of k_e or v_e; ``words`` names it."""
+    (name,) = sweep.names
     values = sweep.values[name]
     F_d = float(sweep.params.impedance.F_d)
     order = [i for i in np.argsort(values) if sweep.outcomes[i].tag != "diverged"]
@@ -92,48 +86,19 @@ def environment_claims(sweep: sw.Sweep, name: str, words: str) -> list[dict]:
     ]
 
 
-def run_fig8(
-    values: Sequence[float] = VALUES,
-    *,
-    out: str | Path = DEFAULT_OUT,
-    json_path: str | Path | None = None,
-    surface: str = "pd_mu",
-    observer: bool = True,
-    history_length: int | None = None,
-    dtype: str = "float64",
-    horizon: float | None = None,
-    params: fj.Params | None = None,
-) -> dict:
-    """Simulate, plot and save Fig. 8; returns the JSON data (``scenarios``: one row per
-    k_e with ``k_e``, the metrics, ``status``, ``outcome``, ``note``; ``claims``)."""
-    sweep = sw.run_sweep(
-        {NAME: values},
-        params=params,
-        surface=surface,
-        observer=observer,
-        history_length=history_length,
-        dtype=dtype,
-        horizon=horizon,
-    )
-    v_e = float(sweep.params.environment.v_e)
-    return sw.finish_figure(
-        FIGURE,
-        sweep,
-        title=f"Environment stiffness, $v_e$ = {v_e:g} N$\\cdot$s/m; {sw.describe(sweep.config)}",
-        curves=sw.sweep_curves(sweep, NAME),
-        panels=PANELS,
-        claims=environment_claims(sweep, NAME, "environment stiffness k_e"),
-        out=out,
-        json_path=json_path,
-    )
+def environment_figure(
+    command: str, name: str, values: tuple[float, ...], title: str, held: str
+) -> SweepFigure:
+    """Figs. 8 and 9: a sweep of k_e or v_e with the panels and the claims of section 6.2."""
+    words = f"{title.lower()} {sw.SWEPT[name][1]}"
+    claims = functools.partial(environment_claims, words=words)
+    return SweepFigure(
+        command=command, name=name, values=values, title=title, held=held, panels=PANELS,
+        claims=claims,
+    )  # fmt: skip
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    """``python -m experiments.fig8``: the same as ``flexjax fig8``."""
-    from .cli import main as cli_main
-
-    return cli_main(["fig8", *(sys.argv[1:] if argv is None else argv)])
-
-
-if __name__ == "__main__":  # pragma: no cover
-    raise SystemExit(main())
+SPEC = environment_figure(
+    "fig8", "k_e", (10.0, 30.0, 100.0, 300.0, 1000.0), "Environment stiffness", held="v_e"
+)
+add_arguments, run = SPEC.add_arguments, SPEC.run

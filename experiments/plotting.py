@@ -3,8 +3,8 @@
 A figure is a 2x2 grid of :class:`Panel` s (a series against time, optionally a detail
 window) over a list of :class:`Curve` s (one scenario each). The y range of a panel is set by
 the curves marked ``on_scale``; a diverged or saturated run that leaves that range is clipped
-and named in the panel ("off scale: ..."), so the regulated runs stay readable. Fig. 7's
-style, reference-line look and PNG writer are reused from :mod:`experiments.fig7`.
+and named in the panel ("off scale: ..."), so the regulated runs stay readable. Style,
+reference-line look and PNG writer are those of every figure (:mod:`experiments.style`).
 """
 
 from __future__ import annotations
@@ -14,16 +14,13 @@ from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 
 import matplotlib
+import matplotlib.pyplot as plt
+import numpy as np
 
-matplotlib.use("Agg")
+import flexjax as fj
 
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+from .style import FIGSIZE, RAD2DEG, REF, STYLE
 
-from .common import atomic_output  # noqa: E402
-from .fig7 import DPI, RAD2DEG, REF, STYLE, save_figure  # noqa: E402, F401
-
-FIGSIZE = (7.2, 5.0)  # in: as Fig. 7
 LINE_STYLES = ("-", "--", "-.", (0, (1.2, 1.2)), (0, (5, 1.5, 1, 1.5)))
 MARGIN = 0.08  # relative y margin around the on-scale curves
 GUIDE = dict(color="0.35", lw=0.8, ls=":", zorder=1.6)  # wall angle, +-V_sat
@@ -238,12 +235,9 @@ def _edge_note(ax, level: float, text: str, left: bool = False) -> None:
 def save_curves(curves: Sequence[Curve], panels: Sequence[Panel], out: str | Path) -> Path:
     """The plotted data as NPZ: ``t``, ``labels`` and ``c<i>__<key>`` per curve and
     panel quantity (scaled as plotted)."""
-    out = Path(out)
     data = {"t": curves[0].series["t"], "labels": np.asarray([c.label for c in curves])}
     keys = {p.key: p.scale for p in panels}
     for i, curve in enumerate(curves):
         for key, scale in keys.items():
             data[f"c{i}__{key}"] = curve.y(key) * scale
-    with atomic_output(out) as tmp, open(tmp, "wb") as fh:
-        np.savez(fh, **data)
-    return out
+    return fj.save_npz_atomic(out, **data)

@@ -21,11 +21,10 @@ changed run never reuses another's chunks, and it is removed once the report is 
 
 from __future__ import annotations
 
+import argparse
 import csv
-import hashlib
 import json
 import math
-import sys
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
@@ -34,15 +33,15 @@ import numpy as np
 
 import flexjax as fj
 
+from . import options
 from .common import (
-    METRIC_KEYS,
     RESULTS_DIR,
-    SURFACE_TEXT,
-    atomic_output,
-    enable_x64,
-    make_config,
+    RUN_METRIC_KEYS,
+    config_record,
     metrics_dict,
-    write_json,
+    scenario,
+    surface_tex,
+    surface_text,
 )
 
 DEFAULT_N = 1000
@@ -65,7 +64,76 @@ STATS = (
     ("u_max_V", "max |u| [V]"),
     ("force_error_N", "|F_ss - F_d| [N]"),
 )
-ROW_METRICS = (*METRIC_KEYS[:-1], "n_saturated", "status")
+ROW_METRICS = RUN_METRIC_KEYS
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--n", type=int, default=DEFAULT_N, metavar="N",
+        help=f"number of random scenarios (default: {DEFAULT_N})",
+    )  # fmt: skip
+    parser.add_argument(
+        "--seed", type=int, default=DEFAULT_SEED, help="seed of the sampling (default: 0)"
+    )
+    options.add_surface(parser)
+    ranges = parser.add_argument_group(
+        "ranges (k_e, v_e log-uniform; m, v, Gamma_c uniform, relative to the nominal value)"
+    )
+    for option, default, text in (
+        ("--k-e", K_E, "environment stiffness k_e [N/m]"),
+        ("--v-e", V_E, "environment damping v_e [N s/m]"),
+        ("--m-rel", M_REL, "payload m of the true plant, relative"),
+        ("--v-rel", V_REL, "viscous friction v of the true plant, relative"),
+        ("--gamma-c-rel", GAMMA_C_REL, "Coulomb friction Gamma_c of the true plant, relative"),
+    ):
+        ranges.add_argument(
+            option, type=float, nargs=2, default=list(default), metavar=("LOW", "HIGH"),
+            help=f"{text} (default: {default[0]:g} {default[1]:g})",
+        )  # fmt: skip
+    ranges.add_argument(
+        "--range", nargs="+", action="append", default=[], metavar="ARG",
+        help="sample another parameter: PATH LOW HIGH [log], e.g. --range impedance.k_e_star "
+        "5 20 (repeatable; a PATH of the defaults replaces its range)",
+    )  # fmt: skip
+    for option, kind, default, metavar, text in (
+        ("--chunk-size", int, DEFAULT_CHUNK, "N",
+         f"scenarios per compiled call and per checkpoint (default: {DEFAULT_CHUNK})"),
+        ("--checkpoint", str, "auto", "PATH|auto|none",
+         "NPZ of finished chunks: auto (default: fingerprinted, beside --out, removed after "
+         "success), a path (kept), or none"),
+        ("--out", Path, DEFAULT_OUT, "PATH",
+         f"JSON to write; the CSV and the PNGs go beside it (default: {DEFAULT_OUT})"),
+    ):  # fmt: skip
+        parser.add_argument(option, type=kind, default=default, metavar=metavar, help=text)
+    options.add_horizon(parser)
+    parser.add_argument("--no-progress", action="store_true", help="no progress line")
+    options.add_run_options(parser)
+
+
+def run(args: argparse.Namespace) -> None:
+    ranges = default_ranges(
+        k_e=args.k_e, v_e=args.v_e, m_rel=args.m_rel, v_rel=args.v_rel,
+        gamma_c_rel=args.gamma_c_rel,
+    )  # fmt: skip
+    ranges.update(extra_range(spec) for spec in args.range)
+    checkpoint = None if args.checkpoint.lower() == "none" else args.checkpoint
+    data = run_robustness(
+        args.n, seed=args.seed, surface=args.surface, ranges=ranges,
+        chunk_size=args.chunk_size, checkpoint=checkpoint, progress=not args.no_progress,
+        out=args.out, horizon=args.horizon, **options.run_options(args),
+    )  # fmt: skip
+    print(format_summary(data))
+
+
+def extra_range(spec: Sequence[str]) -> tuple[str, tuple]:
+    """``--range PATH LOW HIGH [log]`` as ``(path, (low, high[, "log"]))``."""
+    if len(spec) not in (3, 4) or (len(spec) == 4 and spec[3] != "log"):
+        raise ValueError(f"--range {' '.join(spec)}; allowed: PATH LOW HIGH [log]")
+    try:
+        low, high = float(spec[1]), float(spec[2])
+    except ValueError:
+        raise ValueError(f"--range {' '.join(spec)}: LOW and HIGH must be numbers") from None
+    return spec[0], ((low, high, "log") if len(spec) == 4 else (low, high))
 
 
 def default_ranges(
@@ -95,24 +163,15 @@ def column_names(paths: Sequence[str]) -> dict[str, str]:
     return {p: f if fields.count(f) == 1 else p for p, f in zip(paths, fields)}
 
 
-def _source_hash() -> str:
-    digest = hashlib.sha256(fj.__version__.encode())
-    for path in sorted(Path(fj.__file__).parent.glob("*.py")):
-        digest.update(path.name.encode() + path.read_bytes())
-    return digest.hexdigest()
+def source_files() -> dict[str, bytes]:
+    """flexjax's source, file by file (a changed simulator never reuses a checkpoint)."""
+    root = Path(fj.__file__).parent
+    return {str(path.relative_to(root)): path.read_bytes() for path in root.rglob("*.py")}
 
 
 def fingerprint(batch: fj.Batch, config: fj.Config, params: fj.Params, chunk: int) -> str:
     """A hash of everything the checkpointed chunks depend on."""
-    digest = hashlib.sha256()
-    digest.update(repr(config).encode())
-    digest.update(str(chunk).encode())
-    digest.update(_source_hash().encode())
-    for leaf in jax.tree_util.tree_leaves(params):
-        digest.update(np.asarray(leaf, dtype=np.float64).tobytes())
-    for name in sorted(batch.values):
-        digest.update(name.encode() + np.asarray(batch.values[name]).tobytes())
-    return digest.hexdigest()[:16]
+    return fj.fingerprint(fj.__version__, source_files(), config, chunk, params, dict(batch.values))
 
 
 def run_robustness(
@@ -121,16 +180,14 @@ def run_robustness(
     seed: int = DEFAULT_SEED,
     surface: str = "pd_mu",
     ranges: Mapping[str, Sequence] | None = None,
-    observer: bool = True,
-    history_length: int | None = None,
     dtype: str = "float64",
-    horizon: float | None = None,
     chunk_size: int | None = DEFAULT_CHUNK,
     checkpoint: str | Path | None = "auto",
     progress: bool = True,
     out: str | Path = DEFAULT_OUT,
     plots: bool = True,
     params: fj.Params | None = None,
+    **run_options,
 ) -> dict:
     """Sample, simulate, summarise and write the report; returns the JSON data.
 
@@ -142,14 +199,11 @@ def run_robustness(
         checkpoint: ``"auto"`` (a fingerprinted file beside ``out``, removed after
             success), a path (kept), or None (no checkpoint).
         out: the JSON path; the CSV and the PNGs are written beside it.
+        run_options: ``observer``, ``history_length``, ``horizon`` (as ``flexjax.Config``).
     """
-    if dtype == "float64":
-        enable_x64()
-    params = fj.preset("paper") if params is None else params
+    params = scenario(params, dtype)
     ranges = default_ranges(params) if ranges is None else dict(ranges)
-    config = make_config(
-        surface, observer=observer, history_length=history_length, dtype=dtype, horizon=horizon
-    )
+    config = options.make_config(surface, dtype=dtype, **run_options)
     batch = fj.sample(params, ranges, n, seed=seed)
     chunk = min(int(chunk_size), n) if chunk_size else n
     out = Path(out)
@@ -171,11 +225,7 @@ def run_robustness(
         "run": {
             "n": n,
             "seed": seed,
-            "surface": config.surface,
-            "observer": config.observer,
-            "history_length": config.history_length,
-            "dtype": config.dtype,
-            "horizon_s": config.horizon,
+            **config_record(config),
             "chunk_size": chunk,
             "F_d_N": F_d,
             "band": BAND,
@@ -217,12 +267,12 @@ def write_report(data: Mapping, out: Path, *, plots: bool = True) -> list[Path]:
             plot_scatter(data, out.with_name(out.stem + "_scatter.png")),
         ]
     write_csv(files[1], data["scenarios"])
-    write_json(out, {**data, "files": [str(f) for f in files]})
+    fj.write_json_atomic(out, {**data, "files": [str(f) for f in files]})
     return files
 
 
 def write_csv(path: Path, rows: Sequence[Mapping]) -> Path:
-    with atomic_output(path) as tmp, open(tmp, "w", newline="") as fh:
+    with fj.atomic_path(path) as tmp, open(tmp, "w", newline="") as fh:
         writer = csv.DictWriter(fh, fieldnames=list(rows[0]))
         writer.writeheader()
         for row in rows:
@@ -244,7 +294,9 @@ def _valid(rows, key) -> np.ndarray:
 
 def plot_histograms(data: Mapping, path: Path) -> Path:
     """Histograms of e_p, e_f, RMSV and |F_ss - F_d| over the non-diverged scenarios."""
-    from .plotting import STYLE, plt, save_figure
+    import matplotlib.pyplot as plt
+
+    from .style import FIGSIZE, STYLE, save_figure
 
     rows, summary = data["scenarios"], data["summary"]
     panels = (
@@ -254,7 +306,7 @@ def plot_histograms(data: Mapping, path: Path) -> Path:
         ("force_error_N", "(d) Steady-force error", r"$|F_{ss} - F_d|$ [N]"),
     )
     with plt.rc_context(STYLE):
-        fig, axes = plt.subplots(2, 2, figsize=(7.2, 5.0), layout="constrained")
+        fig, axes = plt.subplots(2, 2, figsize=FIGSIZE, layout="constrained")
         for ax, (key, title, xlabel) in zip(axes.flat, panels):
             values = _valid(rows, key)
             positive = values[values > 0]
@@ -291,7 +343,9 @@ OUTCOME_STYLE = {
 
 def plot_scatter(data: Mapping, path: Path) -> Path:
     """Steady-force error against k_e (log x, log y), by outcome; diverged on top."""
-    from .plotting import STYLE, plt, save_figure
+    import matplotlib.pyplot as plt
+
+    from .style import STYLE, save_figure
 
     rows = data["scenarios"]
     column = data["run"]["columns"].get("environment.k_e")
@@ -346,12 +400,10 @@ def plot_scatter(data: Mapping, path: Path) -> Path:
 
 def _title(data: Mapping) -> str:
     run = data["run"]
-    from .common import SURFACE_TEX
-
     n_div = data["summary"]["n_diverged"]
     return (
         f"Monte Carlo, {run['n']} scenarios (seed {run['seed']}), "
-        f"{SURFACE_TEX.get(run['surface'], run['surface'])} SMC, "
+        f"{surface_tex(run['surface'])} SMC, "
         f"observer {'on' if run['observer'] else 'off'}; {n_div} diverged (left out)"
     )
 
@@ -364,7 +416,7 @@ def format_summary(data: Mapping) -> str:
     run, s = data["run"], data["summary"]
     lines = [
         f"Monte Carlo robustness: {run['n']} scenarios, seed {run['seed']}, "
-        f"{SURFACE_TEXT.get(run['surface'], run['surface'])} SMC, observer "
+        f"{surface_text(run['surface'])} SMC, observer "
         f"{'on' if run['observer'] else 'off'}, {run['dtype']}, t_f = {run['horizon_s']:g} s",
         "ranges: "
         + "; ".join(
@@ -395,14 +447,3 @@ def format_summary(data: Mapping) -> str:
 
 def load(path: str | Path) -> dict:
     return json.loads(Path(path).read_text())
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    """``python -m experiments.robustness``: the same as ``flexjax robustness``."""
-    from .cli import main as cli_main
-
-    return cli_main(["robustness", *(sys.argv[1:] if argv is None else argv)])
-
-
-if __name__ == "__main__":  # pragma: no cover
-    raise SystemExit(main())

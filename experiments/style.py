@@ -55,15 +55,20 @@ _MORE_COLORS = ("#D55E00", "#56B4E9", "#F0E442", "#000000")
 _MORE_LINES = ((0, (5, 1.5, 1, 1.5)), (0, (3, 1)), ":", "-")
 
 
-def surface_color(name: str) -> str:
-    """The colour of a surface in every figure."""
+def surface_color(name: str) -> str | None:
+    """The colour of a surface in every figure; ``None`` (matplotlib's colour cycle) for a
+    curve that is not a registered surface (e.g. "Table II", "CMA-ES")."""
     if name in SURFACE_COLOR:
         return SURFACE_COLOR[name]
+    if name not in fj.surface_names():
+        return None
     return _MORE_COLORS[sum(map(ord, name)) % len(_MORE_COLORS)]
 
 
 def surface_line(name: str):
-    """The line style of a surface in every figure."""
+    """The line style of a surface in every figure; solid for any other curve."""
     if name in SURFACE_LINE:
         return SURFACE_LINE[name]
+    if name not in fj.surface_names():
+        return "-"
     return _MORE_LINES[sum(map(ord, name)) % len(_MORE_LINES)]

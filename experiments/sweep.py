@@ -16,24 +16,15 @@ A scenario's *outcome* says what happened, not what the paper hoped for:
 from __future__ import annotations
 
 import dataclasses
-import math
 from collections.abc import Mapping, Sequence
-from pathlib import Path
 
 import jax
 import numpy as np
 
 import flexjax as fj
 
-from .common import (
-    METRIC_KEYS,
-    PARAMETERS,
-    apply_overrides,
-    enable_x64,
-    make_config,
-    metrics_dict,
-    write_json,
-)
+from .common import METRIC_KEYS, PARAMETERS, apply_overrides, config_record, metrics_dict, scenario
+from .options import make_config
 
 # Swept parameters (names of common.PARAMETERS): symbol (mathtext), plain name, unit.
 SWEPT = {
@@ -111,11 +102,7 @@ class Sweep:
     def record(self) -> dict:
         """What identifies the runs: static choices, F_d, the swept names."""
         return {
-            "surface": self.config.surface,
-            "observer": self.config.observer,
-            "history_length": self.config.history_length,
-            "dtype": self.config.dtype,
-            "horizon_s": self.config.horizon,
+            **config_record(self.config),
             "F_d_N": float(self.params.impedance.F_d),
             "swept": list(self.names),
             "band": BAND,
@@ -132,23 +119,18 @@ def run_sweep(
     *,
     params: fj.Params | None = None,
     surface: str = "pd_mu",
-    observer: bool = True,
-    horizon: float | None = None,
-    history_length: int | None = None,
     dtype: str = "float64",
+    **options,
 ) -> Sweep:
     """The product of ``values`` (names of :data:`SWEPT`, the first varies slowest), run in
     one ``flexjax.simulate_batch`` with series. Unswept parameters keep ``params``
-    (default: the paper preset); the controller's nominal model is never changed."""
-    if dtype == "float64":
-        enable_x64()
-    params = fj.preset("paper") if params is None else params
+    (default: the paper preset); the controller's nominal model is never changed.
+    ``options`` are those of :func:`~experiments.options.make_config`."""
+    params = scenario(params, dtype)
     unknown = [name for name in values if name not in SWEPT]
     if unknown:
         raise ValueError(f"cannot sweep {unknown}; allowed: {list(SWEPT)}")
-    config = make_config(
-        surface, observer=observer, history_length=history_length, dtype=dtype, horizon=horizon
-    )
+    config = make_config(surface, dtype=dtype, **options)
     names = tuple(values)
     size, swept = 1, {}
     if names:  # an empty ``values`` is one run of ``params``
@@ -333,106 +315,3 @@ def plain(text: str) -> str:
     for tex, text_ in _TEX:
         text = text.replace(tex, text_)
     return text
-
-
-def write_figure_json(path: str | Path, data: Mapping) -> Path:
-    return write_json(path, data)
-
-
-def json_path_for(out: str | Path, json_path: str | Path | None) -> Path:
-    """The JSON path: ``json_path``, or the PNG path with ``.json``."""
-    return Path(out).with_suffix(".json") if json_path is None else Path(json_path)
-
-
-def finite_or_none(value: float) -> float | None:
-    return value if isinstance(value, float) and math.isfinite(value) else None
-
-
-# ---------------------------------------------------------------------------------------
-# Figures
-# ---------------------------------------------------------------------------------------
-def tex_note(note: str) -> str:
-    """An outcome note for a legend (mathtext symbols)."""
-    return note.replace("F_e", "$F_e$").replace("t = ", "$t$ = ")
-
-
-def curve_label(name: str, value: float, outcome: Outcome) -> str:
-    """``$k_e$ = 10 N/m``, with the outcome unless the scenario regulates."""
-    label = value_label(name, value)
-    return label if outcome.tag == "regulates" else f"{label}: {tex_note(outcome.note)}"
-
-
-def sweep_curves(sweep: Sweep, name: str):
-    """One curve per scenario of a one-parameter sweep; diverged and saturated runs are
-    drawn (up to where they froze) but do not set the y ranges."""
-    from .plotting import sweep_curves as curves
-
-    values = sweep.values[name]
-    return curves(
-        sweep.series,
-        [curve_label(name, v, o) for v, o in zip(values, sweep.outcomes)],
-        shorts=[f"{SWEPT[name][0]} = {v:g}" for v in values],
-        on_scale=[o.tag not in ("diverged", "saturated") for o in sweep.outcomes],
-        ends=[o.end for o in sweep.outcomes],
-    )
-
-
-def finish_figure(
-    figure: str,
-    sweep: Sweep,
-    *,
-    title: str,
-    curves,
-    panels,
-    claims: list[dict],
-    out: str | Path,
-    json_path: str | Path | None = None,
-    rows: list[dict] | None = None,
-    record: dict | None = None,
-    extra: Mapping | None = None,
-    **plot_options,
-) -> dict:
-    """Plot and save the PNG (+ its data as NPZ) and the JSON; return the JSON data.
-
-    The JSON holds ``figure``, ``title``, ``run``, ``extra``'s keys, ``scenarios`` (one row
-    per scenario), ``claims`` (``{"claim", "holds", "measured"}``) and ``files``.
-    """
-    from . import plotting
-
-    params = sweep.params
-    fig, _ = plotting.plot_grid(
-        curves,
-        panels,
-        F_d=float(params.impedance.F_d),
-        theta_c_deg=float(params.environment.theta_c) * plotting.RAD2DEG,
-        v_sat=float(params.plant.v_sat),
-        title=title,
-        **plot_options,
-    )
-    png = plotting.save_figure(fig, out)
-    npz = plotting.save_curves(curves, panels, Path(out).with_suffix(".npz"))
-    path = json_path_for(out, json_path)
-    data = {
-        "figure": figure,
-        "title": title,
-        "run": sweep.record() if record is None else record,
-        **(extra or {}),
-        "scenarios": sweep.rows() if rows is None else rows,
-        "claims": claims,
-        "files": [str(png), str(npz), str(path)],
-    }
-    write_figure_json(path, data)
-    return data
-
-
-def describe(config: fj.Config, observer: bool = True) -> str:
-    """``PD^mu SMC with observer, float64, t_f = 10 s`` for figure titles (``observer``:
-    say whether the observer is on)."""
-    from .common import SURFACE_TEX
-
-    history = "" if config.history_length is None else f", GL history {config.history_length}"
-    on = " with observer" if config.observer else " without observer"
-    return (
-        f"{SURFACE_TEX[config.surface]} SMC{on if observer else ''}, {config.dtype}{history}, "
-        f"$t_f$ = {config.horizon:g} s"
-    )

@@ -1,52 +1,47 @@
 """Table III of the paper: the four sliding surfaces with the paper preset.
 
-Run ``flexjax table3`` (or ``python -m experiments.table3``). Prints our e_p, e_f, RMSE and
-RMSV beside the paper's values, with the contact time, the steady force and max |u|.
+Run ``flexjax table3``. Prints our e_p, e_f, RMSE and RMSV beside the paper's values, with
+the contact time, the steady force and max |u|.
 """
 
 from __future__ import annotations
 
-import sys
+import argparse
 from collections.abc import Sequence
+from pathlib import Path
 
 import flexjax as fj
 
-from .common import (
-    METRIC_KEYS,
-    PAPER_TABLE3,
-    SURFACE_TEXT,
-    SURFACES,
-    enable_x64,
-    make_config,
-    metrics_dict,
-    write_json,
-)
+from . import options
+from .common import METRIC_KEYS, PAPER_TABLE3, SURFACES, metrics_dict, run_surfaces, surface_text
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    options.add_surfaces(parser)
+    options.add_run_options(parser)
+    parser.add_argument("--json", type=Path, metavar="PATH", help="write the rows as JSON")
+
+
+def run(args: argparse.Namespace) -> None:
+    rows = run_table3(surfaces=args.surfaces, **options.run_options(args))
+    print(format_table3(rows, title=describe(**options.run_options(args))))
+    if args.json is not None:
+        write_table3(args.json, rows)
+        print(f"wrote {args.json}")
 
 
 def run_table3(
-    params: fj.Params | None = None,
-    *,
-    surfaces: Sequence[str] = SURFACES,
-    observer: bool = True,
-    history_length: int | None = None,
-    dtype: str = "float64",
+    params: fj.Params | None = None, *, surfaces: Sequence[str] = SURFACES, **run_options
 ) -> dict[str, dict]:
     """Simulate each surface; ``{surface: {e_p_deg, ..., status}}`` (floats, status name).
 
     Args:
         params: the scenario (default: ``flexjax.preset("paper")``).
         surfaces: which sliding surfaces, in output order.
-        observer, history_length, dtype: as ``flexjax.Config``.
+        run_options: ``observer``, ``history_length``, ``dtype``, as ``flexjax.Config``.
     """
-    if dtype == "float64":
-        enable_x64()
-    params = fj.preset("paper") if params is None else params
-    rows = {}
-    for surface in surfaces:
-        config = make_config(surface, observer=observer, history_length=history_length, dtype=dtype)
-        result = fj.simulate(params, config, series=False)
-        rows[surface] = metrics_dict(result.metrics, METRIC_KEYS)
-    return rows
+    results = run_surfaces(surfaces, params, **run_options)
+    return {surface: metrics_dict(r.metrics, METRIC_KEYS) for surface, r in results.items()}
 
 
 def format_table3(rows: dict[str, dict], *, title: str | None = None) -> str:
@@ -65,7 +60,7 @@ def format_table3(rows: dict[str, dict], *, title: str | None = None) -> str:
     lines += [head1, head2, "-" * len(head1)]
     for surface, row in rows.items():
         paper = PAPER_TABLE3.get(surface, {})
-        line = f"{SURFACE_TEXT.get(surface, surface):<16}"
+        line = f"{surface_text(surface):<16}"
         for key, _ in pairs:
             ref = paper.get(key)
             line += f"{row[key]:>8.4f} " + (f"{ref:>7.4f} " if ref is not None else f"{'-':>7} ")
@@ -82,7 +77,7 @@ def format_table3(rows: dict[str, dict], *, title: str | None = None) -> str:
 
 def write_table3(path, rows: dict[str, dict]) -> None:
     """Write ``{surface: {metric: value}}`` atomically as JSON."""
-    write_json(path, rows)
+    fj.write_json_atomic(path, rows)
 
 
 def describe(observer: bool, history_length: int | None, dtype: str) -> str:
@@ -91,14 +86,3 @@ def describe(observer: bool, history_length: int | None, dtype: str) -> str:
         f"Table III (paper preset, {dtype}, GL history {history}, "
         f"observer {'on' if observer else 'off'}): ours beside the paper"
     )
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    """``python -m experiments.table3``: the same as ``flexjax table3``."""
-    from .cli import main as cli_main
-
-    return cli_main(["table3", *(sys.argv[1:] if argv is None else argv)])
-
-
-if __name__ == "__main__":  # pragma: no cover
-    raise SystemExit(main())

@@ -1,5 +1,5 @@
-"""experiments/bench.py end to end at its smallest size (2 scenarios, 100 steps): every table
-is printed and the JSON has the shape the suite documents.
+"""python -m experiments.bench (the suite) end to end at its smallest size (2 scenarios,
+100 steps): every table is printed and the JSON has the shape the suite documents.
 
 One throughput row on 2 XLA host devices (a child process with
 --xla_force_host_platform_device_count=2, the path of the 'dev' column), the NumPy loop,

@@ -146,3 +146,50 @@ def test_subcommand_registry():
     for name, command in cli.COMMANDS.items():
         assert command.help
         assert parser.parse_args([name]).command == name
+
+
+def _fresh_python(code: str) -> subprocess.CompletedProcess:
+    env = {**os.environ, "XLA_PYTHON_CLIENT_PREALLOCATE": "false"}
+    env.pop("MPLBACKEND", None)
+    return subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, timeout=300, cwd=ROOT, env=env
+    )
+
+
+def test_command_modules_import_neither_cli_nor_a_backend():
+    """A notebook may import any command module: none imports the CLI or picks a backend."""
+    names = "simulate table3 fig7 fig8 fig9 fig10 fig11 fig12 robustness figures plotting style"
+    modules = [f"experiments.{name}" for name in names.split()]
+    proc = _fresh_python(
+        "import importlib, sys, matplotlib\n"
+        f"for name in {modules!r}:\n"
+        "    module = importlib.import_module(name)\n"
+        "    assert not hasattr(module, 'main'), name\n"
+        "assert 'experiments.cli' not in sys.modules\n"
+        "assert matplotlib.rcParams._get_backend_or_none() is None\n"
+    )
+    assert proc.returncode == 0, proc.stderr
+
+
+def test_help_lists_every_command_and_imports_none():
+    proc = _fresh_python(
+        "import sys\n"
+        "from experiments import cli\n"
+        "assert cli.main(['--help']) == 0\n"
+        "loaded = [c.module for c in cli.COMMANDS.values() if c.module in sys.modules]\n"
+        "assert not loaded, loaded\n"
+    )
+    assert proc.returncode == 0, proc.stderr
+    for name, command in cli.COMMANDS.items():
+        assert f"    {name}" in proc.stdout and command.help in proc.stdout
+
+
+def test_python_dash_m_experiments():
+    proc = subprocess.run(
+        [sys.executable, "-m", "experiments", "fig9", "--help"],
+        capture_output=True, text=True, timeout=300, cwd=ROOT,
+    )  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.startswith("usage: flexjax fig9")
+    text = " ".join(proc.stdout.split())
+    assert "--values X [X ...]" in text and "(default: 0.1 0.3 1 3 10)" in text

@@ -4,15 +4,19 @@ degree-number voltage estimates; the search and the crossings also on synthetic 
 
 from __future__ import annotations
 
+import argparse
 import json
 import math
 
+import matplotlib
 import numpy as np
 import pytest
 
 import flexjax as fj
-from experiments import cli, fidelity
-from experiments.common import METRIC_KEYS, PAPER_TABLE3, make_config
+from experiments import fidelity
+from experiments.common import METRIC_KEYS, PAPER_TABLE3
+from experiments.fidelity.analysis import surface_name
+from experiments.options import make_config
 
 TOP_KEYS = {
     "meta", "paper", "table3", "oustaloup_bands", "grid", "gamma_c", "phi", "degree",
@@ -27,12 +31,15 @@ OUSTALOUP_BOUND = {"e_p_deg": 1e-3, "e_f_N": 0.01, "rmse": 0.01, "rmsv_V": 0.01}
 
 @pytest.fixture(scope="module")
 def study(tmp_path_factory):
-    """One quick study through the command line (PD^mu: GL full memory grid and searches,
-    SOE, Oustaloup N = 5), its files in a temporary folder."""
+    """One quick study through the command's options (PD^mu: GL full memory grid and
+    searches, SOE, Oustaloup N = 5), its files in a temporary folder."""
     out = tmp_path_factory.mktemp("fidelity")
     docs = out / "docs" / "fidelity.md"
-    code = cli.main(["fidelity", "--quick", "--out-dir", str(out), "--docs", str(docs)])
-    assert code == 0
+    parser = argparse.ArgumentParser()
+    fidelity.add_arguments(parser)
+    args = parser.parse_args(["--quick", "--out-dir", str(out), "--docs", str(docs)])
+    matplotlib.use("Agg")  # what the command line sets before it runs a command
+    assert fidelity.run(args) in (None, 0)
     return out, docs, json.loads((out / "fidelity.json").read_text())
 
 
@@ -180,3 +187,9 @@ def test_rms_by_phase_adds_up():
     u = np.linspace(0.0, 3.0, config.n_samples)
     parts = fidelity.rms_by_phase(u, config)
     assert sum(parts["rmsv_sq_by_phase_V2"].values()) == pytest.approx(parts["rmsv_V"] ** 2)
+
+
+def test_report_names_of_the_surfaces():
+    """The report's labels come from the surfaces' mathtext labels."""
+    names = [surface_name(s) for s in ("pd", "pid", "pd_mu", "pi_lambda_d_mu")]
+    assert names == ["PD", "PID", "PD^μ", "PI^λD^μ"]

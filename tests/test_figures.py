@@ -15,7 +15,7 @@ import math
 
 import pytest
 
-from experiments import cli, fig9, fig10, fig11, fig12, robustness, sweep
+from experiments import cli, fig9, fig10, fig11, fig12, figures, robustness, sweep
 
 PNG = b"\x89PNG\r\n\x1a\n"
 STATUSES = {"ok", "saturated", "diverged"}
@@ -80,13 +80,13 @@ def test_fig8_command_writes_png_json_and_verdicts(tmp_path, capsys):
 
 def test_fig9_json(tmp_path):
     out, path = tmp_path / "fig9.png", tmp_path / "elsewhere" / "fig9.json"
-    fig9.run_fig9([0.1, 1.0, 3.0, 10.0], out=out, json_path=path, **FAST)
+    figures.run_sweep_figure(fig9.SPEC, [0.1, 1.0, 3.0, 10.0], out=out, json_path=path, **FAST)
     check_figure(out, path, ["v_e"], 4)
 
 
 def test_fig10_json_required_keys(tmp_path):
     out = tmp_path / "fig10.png"
-    data = fig10.run_fig10([0.5, 3.0, 10.0, 30.0], out=out, **FAST)
+    data = figures.run_sweep_figure(fig10.SPEC, [0.5, 3.0, 10.0, 30.0], out=out, **FAST)
     saved = check_figure(out, out.with_suffix(".json"), ["k_e_star"], 4)
     assert saved["scenarios"] == json.loads(json.dumps(data["scenarios"]))
     for row in saved["scenarios"]:

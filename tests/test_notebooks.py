@@ -1,6 +1,5 @@
 """Every notebook runs top to bottom (at reduced size: FLEXJAX_QUICK=1)."""
 
-import os
 import pathlib
 
 import nbformat

@@ -1,4 +1,4 @@
-"""Benchmark of the core simulation (a script, not a test).
+"""Benchmark of the core simulation (``python -m experiments.bench core``).
 
 For each surface, dtype (float64, float32) and Grunwald-Letnikov history (full memory and
 1000 samples; PD and PID keep no history), one 10 s simulation at batch size 1:
@@ -12,16 +12,12 @@ For each surface, dtype (float64, float32) and Grunwald-Letnikov history (full m
 beside the best time of the NumPy reference loop (``experiments/reference.py``, float64, same
 surface and history) and the difference of RMSE between the two. Run::
 
-    python -m experiments.bench_core [--json results/bench_core.json]
+    python -m experiments.bench core [--json results/bench_core.json]
 """
 
 from __future__ import annotations
 
 import argparse
-import os
-import platform
-import sys
-import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
@@ -30,9 +26,13 @@ import numpy as np
 
 import flexjax as fj
 
-from .common import SURFACES, enable_x64, write_json
+from ..common import enable_x64
+from ..options import add_surfaces, make_config
+from ..reference import metrics_reference, simulate_reference
+from .machine import best_of, compile_ahead, load_average, log, machine, quiet
+from .settings import FRACTIONAL_SURFACES
+from .tables import Table, columns, report
 
-HISTORY_SURFACES = ("pd_mu", "pi_lambda_d_mu")  # surfaces with a GL history (D^mu, D^-lambda)
 DTYPES = ("float64", "float32")
 HISTORIES = (None, 1000)
 BATCH = 1
@@ -43,48 +43,25 @@ METHOD = (
 )
 
 
-def _best(fn: Callable[[], object], repeats: int) -> tuple[float, object]:
-    best, out = float("inf"), None
-    for _ in range(repeats):
-        start = time.perf_counter()
-        out = jax.block_until_ready(fn())
-        best = min(best, time.perf_counter() - start)
-    return best, out
-
-
-def _reference():
-    """(simulate_reference, metrics_reference, params_to_dict) of the NumPy reference loop."""
-    from .reference import metrics_reference, simulate_reference
-
-    return simulate_reference, metrics_reference, fj.params_to_dict
-
-
 def bench_jax(params: fj.Params, config: fj.Config, repeats: int) -> dict:
     """Trace, compile and best run time of one simulation with ``config``."""
     args = jax.tree.map(lambda x: np.asarray(x, config.dtype), params)
     fn = jax.jit(lambda p: fj.simulate(p, config, series=False))
-    start = time.perf_counter()
-    lowered = fn.lower(args)
-    traced = time.perf_counter()
-    compiled = lowered.compile()
-    done = time.perf_counter()
-    run_s, result = _best(lambda: compiled(args), repeats)
+    compiled, trace_s, compile_s = compile_ahead(fn, args)
+    run_s, _, result = best_of(lambda: compiled(args), repeats)
     return {
-        "trace_s": traced - start,
-        "compile_s": done - traced,
+        "trace_s": trace_s,
+        "compile_s": compile_s,
         "run_s": run_s,
         "rmse": float(result.metrics.rmse),
         "status": fj.status_name(result.metrics.status),
     }
 
 
-def bench_reference(params: fj.Params, surface: str, history, repeats: int) -> dict | None:
-    ref = _reference()
-    if ref is None:
-        return None
-    simulate_reference, metrics_reference, params_to_dict = ref
-    pdict = params_to_dict(params)
-    run_s, series = _best(
+def bench_reference(params: fj.Params, surface: str, history, repeats: int) -> dict:
+    """Best run time and RMSE of the NumPy reference loop (float64)."""
+    pdict = fj.params_to_dict(params)
+    run_s, _, series = best_of(
         lambda: simulate_reference(pdict, surface, history_length=history), repeats
     )
     metrics = metrics_reference(series, F_d=pdict["impedance"]["F_d"])
@@ -93,27 +70,28 @@ def bench_reference(params: fj.Params, surface: str, history, repeats: int) -> d
 
 def run_bench(
     *,
-    surfaces: Sequence[str] = SURFACES,
+    surfaces: Sequence[str] = fj.SURFACES,
     dtypes: Sequence[str] = DTYPES,
     histories: Sequence[int | None] = HISTORIES,
     repeats: int = 3,
     reference_repeats: int = 2,
-    log: Callable[[str], None] | None = None,
+    log: Callable[[str], None] = quiet,
 ) -> dict:
     """All rows of the benchmark and the machine they ran on."""
     enable_x64()
-    load = [round(x, 2) for x in os.getloadavg()] if hasattr(os, "getloadavg") else None
     params = fj.preset("paper")
+    load = load_average()
+    log(TABLE.header())
     reference: dict = {}
     rows = []
     for surface in surfaces:
-        for history in histories if surface in HISTORY_SURFACES else histories[:1]:
+        for history in histories if surface in FRACTIONAL_SURFACES else histories[:1]:
             if reference_repeats > 0:
                 reference[surface, history] = bench_reference(
                     params, surface, history, reference_repeats
                 )
             for dtype in dtypes:
-                config = fj.Config(surface=surface, history_length=history, dtype=dtype)
+                config = make_config(surface, history_length=history, dtype=dtype)
                 row = {
                     "surface": surface,
                     "dtype": dtype,
@@ -127,25 +105,16 @@ def run_bench(
                     row["speedup"] = ref["numpy_s"] / row["run_s"]
                     row["rmse_diff"] = abs(row["rmse"] - ref["numpy_rmse"])
                 rows.append(row)
-                if log is not None:
-                    log(format_row(row))
-    device = jax.devices()[0]
+                log(TABLE.line(row))
+    defaults = fj.Config()
     return {
-        "devices": [str(d) for d in jax.devices()],
-        "platform": device.platform,
-        "device_kind": getattr(device, "device_kind", ""),
-        "jax": jax.__version__,
-        "python": platform.python_version(),
-        "cpu": platform.processor() or platform.machine(),
-        "cpu_count": os.cpu_count(),
+        **machine(),
         "load_average": load,
         "compilation_cache": jax.config.jax_compilation_cache_dir or "off",
         "batch": BATCH,
-        "samples": fj.Config().n_samples,
+        "samples": defaults.n_samples,
         "config_defaults": {
-            k: getattr(fj.Config(), k)
-            for k in ("dt", "block_size", "remat")
-            if hasattr(fj.Config(), k)
+            k: getattr(defaults, k) for k in ("dt", "block_size", "remat") if hasattr(defaults, k)
         },
         "repeats": repeats,
         "reference_repeats": reference_repeats,
@@ -154,33 +123,16 @@ def run_bench(
     }
 
 
-COLUMNS = (
-    ("surface", "surface", "<15", "{}"),
-    ("dtype", "dtype", "<8", "{}"),
-    ("history", "history", ">7", "{}"),
-    ("batch", "batch", ">5", "{}"),
-    ("trace_s", "trace [s]", ">9", "{:.2f}"),
-    ("compile_s", "compile [s]", ">11", "{:.2f}"),
-    ("run_s", "run [s]", ">8", "{:.3f}"),
-    ("sims", "sims/s", ">7", "{:.1f}"),
-    ("numpy_s", "NumPy [s]", ">9", "{:.3f}"),
-    ("speedup", "x NumPy", ">7", "{:.1f}"),
-    ("rmse_diff", "|dRMSE|", ">8", "{:.1e}"),
+def _view(row: dict) -> dict:
+    return {**row, "sims": BATCH / row["run_s"]}
+
+
+TABLE = Table(
+    columns(
+        "surface dtype* history batch trace_s* compile_s* run_s* sims numpy_s* speedup* rmse_diff"
+    ),
+    _view,
 )
-
-
-def format_row(row: dict) -> str:
-    row = {**row, "sims": BATCH / row["run_s"]}
-    cells = []
-    for key, _, spec, fmt in COLUMNS:
-        value = row.get(key)
-        cells.append(format("-" if value is None else fmt.format(value), spec))
-    return "  ".join(cells)
-
-
-def format_header() -> str:
-    head = "  ".join(format(label, spec) for _, label, spec, _ in COLUMNS)
-    return head + "\n" + "-" * len(head)
 
 
 def format_bench(result: dict) -> str:
@@ -193,42 +145,25 @@ def format_bench(result: dict) -> str:
         result["method"],
         f"|dRMSE|: |RMSE(jax) - RMSE(NumPy float64 reference)|; run best of "
         f"{result['repeats']}, NumPy best of {result['reference_repeats']}",
-        format_header(),
-        *(format_row(r) for r in result["rows"]),
+        *TABLE.lines(result["rows"]),
     ]
     return "\n".join(lines)
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m experiments.bench_core", description=__doc__)
-    parser.add_argument("--surfaces", nargs="+", default=list(SURFACES))
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    add_surfaces(parser)
     parser.add_argument("--dtypes", nargs="+", default=list(DTYPES))
     parser.add_argument("--repeats", type=int, default=3, help="JAX runs per row (best)")
     parser.add_argument(
         "--reference-repeats", type=int, default=2, help="NumPy runs per row (best; 0: skip)"
     )
     parser.add_argument("--json", type=Path, metavar="PATH", help="also write the rows as JSON")
-    args = parser.parse_args(argv)
+
+
+def run(args: argparse.Namespace) -> int:
     enable_x64()
-    print(f"devices: {jax.devices()}", file=sys.stderr, flush=True)
-    print(format_header(), file=sys.stderr, flush=True)
-    try:
-        result = run_bench(
-            surfaces=args.surfaces,
-            dtypes=args.dtypes,
-            repeats=args.repeats,
-            reference_repeats=args.reference_repeats,
-            log=lambda line: print(line, file=sys.stderr, flush=True),
-        )
-    except ValueError as exc:
-        print(f"bench_core: error: {' '.join(str(exc).split())}", file=sys.stderr)
-        return 2
-    print(format_bench(result))
-    if args.json is not None:
-        write_json(args.json, result)
-        print(f"wrote {args.json}")
+    log(f"devices: {jax.devices()}")
+    options = {k: getattr(args, k) for k in ("surfaces", "dtypes", "repeats", "reference_repeats")}
+    result = run_bench(**options, log=log)
+    report(format_bench(result), result, args.json)
     return 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

@@ -1,0 +1,112 @@
+"""The suite's targets: what was measured against each goal, on which row, met or not."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .settings import label
+from .tables import where
+
+TARGET_RUN_S = 0.5
+TARGET_SPEEDUP = 250.0
+TARGET_GRAD_RATIO = 5.0
+TARGET_GRAD_BYTES = 2e9
+TARGET_COMPILE_S = 10.0
+
+
+def _best_row(rows, **match) -> dict | None:
+    """The fastest error-free row with these fields."""
+    found = [
+        r
+        for r in rows
+        if "run_s" in r
+        and all(r.get(k) in (v if isinstance(v, tuple) else (v,)) for k, v in match.items())
+    ]
+    return min(found, key=lambda r: r["run_s"]) if found else None
+
+
+def targets(result: dict) -> list[dict]:
+    """Each target: what was measured, on which row, met or not (None: not measured)."""
+    out = []
+    full_run = result["n_steps"] == 10_000
+    best = _best_row(
+        result["throughput"],
+        surface="pd_mu",
+        batch=256,
+        dtype="float64",
+        method=("gl-full", "soe"),
+    )
+    place = where(best) if best else "not run (needs pd_mu, batch 256, float64, gl-full/soe)"
+    if best and not full_run:
+        place += f" ({result['n_steps']} steps, not 10,000: no verdict)"
+    run = best["run_s"] if best else None
+    speedup = best.get("speedup") if best else None
+    out.append(
+        _target(
+            "PD^mu x 256, float64, full memory: run",
+            f"<= {TARGET_RUN_S} s",
+            run,
+            run is not None and run <= TARGET_RUN_S,
+            place,
+            full_run,
+            "{:.3f} s",
+        )
+    )
+    out.append(
+        _target(
+            "  the same, against the NumPy loop",
+            f">= {TARGET_SPEEDUP:.0f}x",
+            speedup,
+            speedup is not None and speedup >= TARGET_SPEEDUP,
+            place,
+            full_run,
+            "{:.0f}x",
+        )
+    )
+    grads = [r for r in result["gradient"] if r.get("mode") != "primal" and "x_primal" in r]
+    for method in dict.fromkeys(r["method"] for r in grads):
+        pick = min((r for r in grads if r["method"] == method), key=lambda r: r["x_primal"])
+        place = f"{pick['surface']} {method} {pick['mode']}, batch {pick['batch']}"
+        verdict = pick["batch"] == 64 and full_run
+        ratio, rss = pick["x_primal"], pick["peak_rss_MiB"]
+        name = f"gradient of J, {method}: time / primal"
+        goal = f"<= {TARGET_GRAD_RATIO:.0f}x"
+        out.append(
+            _target(name, goal, ratio, ratio <= TARGET_GRAD_RATIO, place, verdict, "{:.2f}x")
+        )
+        ok = rss * 2**20 <= TARGET_GRAD_BYTES
+        out.append(
+            _target("  the same: peak RSS", "<= 2 GB", rss, ok, place, verdict, "{:.0f} MiB")
+        )
+    for surface in dict.fromkeys(r["surface"] for r in result["throughput"]):
+        rows = [r for r in result["throughput"] if r["surface"] == surface and "compile_s" in r]
+        if not rows:
+            continue
+        total = [r["trace_s"] + r["compile_s"] for r in rows]
+        median = float(np.median(total))
+        place = f"median of {len(rows)} rows (range {min(total):.1f}-{max(total):.1f} s)"
+        out.append(
+            _target(
+                f"trace + compile, {label(surface)}",
+                f"<= {TARGET_COMPILE_S:.0f} s",
+                median,
+                median <= TARGET_COMPILE_S,
+                place,
+                True,
+                "{:.2f} s",
+            )
+        )
+    return out
+
+
+def _target(name, goal, value, ok, place, verdict, fmt) -> dict:
+    met = None if value is None or not verdict else bool(ok)
+    text = "-" if value is None else fmt.format(value)
+    return {
+        "target": name,
+        "goal": goal,
+        "value": value,
+        "measured": text,
+        "met": met,
+        "row": place,
+    }
