@@ -15,6 +15,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 ARGS = [
@@ -31,6 +32,7 @@ ARGS = [
 ]  # fmt: skip
 
 
+@pytest.mark.slow
 def test_bench_smallest_configuration(tmp_path):
     out = tmp_path / "bench.json"
     env = dict(os.environ)

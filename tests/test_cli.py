@@ -55,6 +55,7 @@ def test_table3_prints_paper_values(table3_run, capsys, tmp_path):
     assert "PD^mu" in out
 
 
+@pytest.mark.slow
 def test_table3_console_script(tmp_path):
     """The installed entry point (pyproject's [project.scripts]) in a fresh process."""
     script = Path(sys.executable).with_name("flexjax")

@@ -4,6 +4,7 @@ import subprocess
 import sys
 
 import numpy as np
+import pytest
 
 import flexjax as fj
 
@@ -19,6 +20,7 @@ np.save(__import__("sys").argv[1], np.stack([np.asarray(r.series.u), np.asarray(
 """
 
 
+@pytest.mark.slow
 def test_bitwise_identical_across_processes(tmp_path):
     outputs = []
     for i in range(2):

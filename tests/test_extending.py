@@ -80,6 +80,7 @@ def test_toy_operator_equals_gl_and_the_reference(surface, history):
         assert rel_err(getattr(ring, name), ref[name]) <= TOL, name
 
 
+@pytest.mark.slow
 def test_toy_operator_is_differentiable():
     """Gradients flow through a registered operator as through a built-in one."""
 

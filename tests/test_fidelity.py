@@ -43,6 +43,7 @@ def study(tmp_path_factory):
     return out, docs, json.loads((out / "fidelity.json").read_text())
 
 
+@pytest.mark.slow
 def test_json_has_the_documented_keys(study):
     out, docs, data = study
     assert set(data) == TOP_KEYS
@@ -71,6 +72,7 @@ def test_json_has_the_documented_keys(study):
     assert "## Conclusion" in committed and "](fidelity_" not in committed  # no figure links
 
 
+@pytest.mark.slow
 def test_gl_full_row_is_table3(study):
     """The grid's preset cell is the Table III row of flexjax table3 (same model)."""
     row = study[2]["table3"]["gl_full"]["rows"]["pd_mu"]
@@ -79,6 +81,7 @@ def test_gl_full_row_is_table3(study):
     assert row["f_steady_N"] == pytest.approx(20.0, abs=0.2)
 
 
+@pytest.mark.slow
 def test_oustaloup_differs_from_gl_by_a_small_measured_amount(study):
     rows = study[2]["table3"]
     gl, ou = rows["gl_full"]["rows"]["pd_mu"], rows["oustaloup_5"]["rows"]["pd_mu"]
@@ -91,6 +94,7 @@ def test_oustaloup_differs_from_gl_by_a_small_measured_amount(study):
     )
 
 
+@pytest.mark.slow
 def test_soe_equals_gl_full_memory(study):
     rows = study[2]["table3"]
     gl, soe = rows["gl_full"]["rows"]["pd_mu"], rows["soe"]["rows"]["pd_mu"]
@@ -98,6 +102,7 @@ def test_soe_equals_gl_full_memory(study):
         assert soe[key] == pytest.approx(gl[key], rel=1e-6), key
 
 
+@pytest.mark.slow
 def test_best_match_gamma_c_reproduces_the_papers_e_p(study):
     data = study[2]
     match = data["gamma_c"]["best_match"]["pd_mu"]
@@ -116,6 +121,7 @@ def test_best_match_gamma_c_reproduces_the_papers_e_p(study):
     assert rows[0]["e_f_N"] == pytest.approx(match["metrics"]["e_f_N"], rel=1e-9)
 
 
+@pytest.mark.slow
 def test_degree_number_estimates(study):
     """The ideal-tracking voltage of (4) along (51): 1.57 V in rad numbers, 2.15 V in degree
     numbers (the paper: 2.08 V); J, v in degree numbers in plant and model saturate."""

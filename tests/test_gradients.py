@@ -112,6 +112,7 @@ def test_exact_model_gradient_matches_tiny_differences(exact_case, metric):
         np.testing.assert_array_equal(slopes[:, metric, NAMES.index("L_contact")], 0.0)
 
 
+@pytest.mark.slow
 def test_forward_equals_reverse(exact_case):
     """jax.jacrev (jax.grad of each metric: one VJP per row, through the checkpointed scan)
     equals jax.jacfwd on the exact model. Both differentiate the same branch of every

@@ -2,6 +2,7 @@
 
 import jax
 import numpy as np
+import pytest
 from helpers import rel_err
 
 import flexjax as fj
@@ -34,6 +35,7 @@ EAGER_PARAMS = EAGER_PARAMS.replace(
 EAGER_TOL = 1e-12
 
 
+@pytest.mark.slow
 def test_jit_equals_eager():
     jitted = fj.simulate(EAGER_PARAMS, EAGER, series=True)
     with jax.disable_jit():

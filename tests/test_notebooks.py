@@ -10,6 +10,7 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 NOTEBOOKS = sorted((ROOT / "notebooks").glob("*.ipynb"))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.stem for p in NOTEBOOKS])
 def test_notebook_runs(path, monkeypatch):
     monkeypatch.setenv("FLEXJAX_QUICK", "1")
@@ -21,6 +22,13 @@ def test_notebook_runs(path, monkeypatch):
     errors = [o for c in book.cells if c.cell_type == "code" for o in c.get("outputs", [])
               if o.get("output_type") == "error"]  # fmt: skip
     assert not errors, errors
+    if path.stem == "01_quickstart":  # the quickstart shows a figure of the run it makes
+        assert _images(book), "01_quickstart produced no figure"
+
+
+def _images(book) -> list:
+    return [o for c in book.cells if c.cell_type == "code" for o in c.get("outputs", [])
+            if "image/png" in o.get("data", {})]  # fmt: skip
 
 
 def test_notebooks_are_committed_with_outputs():
@@ -28,3 +36,5 @@ def test_notebooks_are_committed_with_outputs():
         book = nbformat.read(path, as_version=4)
         code = [c for c in book.cells if c.cell_type == "code"]
         assert any(c.get("outputs") for c in code), f"{path.name} has no stored outputs"
+    quickstart = nbformat.read(ROOT / "notebooks" / "01_quickstart.ipynb", as_version=4)
+    assert len(_images(quickstart)) >= 2, "01_quickstart is committed without its figures"

@@ -38,7 +38,7 @@ def _drive(alpha, signal, dt, order=5, omega=(W_B, W_H)):
     return np.asarray(values[:, 0])
 
 
-@pytest.mark.parametrize("alpha", [-0.5, 0.5])
+@pytest.mark.parametrize("alpha", [pytest.param(-0.5, marks=pytest.mark.slow), 0.5])
 def test_step_response_against_closed_form_and_gl(alpha):
     # D^alpha of the unit step is t^-alpha / Gamma(1 - alpha); inside the band's time range
     # (0.1 s .. 10 s here: well within 1/w_h .. 1/w_b) the filter follows it to a few %.

@@ -97,7 +97,13 @@ def test_switches_equal_reference(switch):
 
 @pytest.mark.parametrize(
     "block_size,history",
-    [(1, None), (7, None), (100, 50), (333, 120), (10_000, 2000)],
+    [
+        (1, None),
+        (7, None),
+        (100, 50),
+        (333, 120),
+        pytest.param(10_000, 2000, marks=pytest.mark.slow),
+    ],
 )
 def test_block_layout_equals_reference(block_size, history):
     """The blocked GL layout is exact for any block size, including blocks longer than the

@@ -195,6 +195,7 @@ def _script(args, cache, **kwargs):
                             **kwargs)  # fmt: skip
 
 
+@pytest.mark.slow
 def test_resume_after_killing_a_subprocess(tmp_path):
     """SIGKILL a tuning process right after its first checkpoint; the resumed run equals an
     uninterrupted one bit for bit. (The persistent compilation cache only saves compile time
