@@ -1,0 +1,322 @@
+"""The compiled scalar peer: the closed loop as a plain Numba ``@njit`` loop, one scenario at a
+time, over scenarios in parallel with ``prange`` (one per core).
+
+It is the per-step NumPy reference (:mod:`experiments.reference`) compiled, with the same
+discretisation and the same order of operations, so it matches it to rounding (tested), and
+it is what a user who wants speed without JAX would write: the benchmark's fair peer. The
+Grünwald–Letnikov sums are exact over the stored history (O(N_h) per step). Needs the optional
+``numba`` package (``pip install -e ".[bench]"``).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+SURFACE_CODES = {"pd": 0, "pid": 1, "pd_mu": 2, "pi_lambda_d_mu": 3}
+
+# The flat parameter vector: (group, field) per slot.
+FIELDS = (
+    *(("plant", f) for f in ("J", "v", "n", "K", "m", "l", "K1", "K3", "xi", "alpha", "g")),
+    ("plant", "gamma_c"),
+    ("plant", "v_sat"),
+    *(("nominal", f) for f in ("J", "v", "n", "K", "m", "l", "K1", "xi", "alpha", "g")),
+    *(("environment", f) for f in ("k_e", "v_e", "theta_c")),
+    *(("impedance", f) for f in ("F_d", "k_e_star", "v_e_star", "threshold")),
+    *(
+        ("gains", f)
+        for f in ("S_p", "S_i", "S_d", "mu", "lam", "k_s", "k_st", "L_free", "L_contact", "phi")
+    ),
+)
+METRICS = ("e_p_deg", "e_f_N", "rmse", "rmsv_V", "t_contact_s", "f_steady_N", "u_max_V")
+
+
+def pack(params: dict) -> np.ndarray:
+    """The flat float64 vector of a parameter dict (``flexjax.params_to_dict`` layout)."""
+    return np.array([float(params[group][name]) for group, name in FIELDS], dtype=np.float64)
+
+
+INDEX = {f"{group}.{name}": i for i, (group, name) in enumerate(FIELDS)}
+
+
+def _build():
+    import numba
+
+    njit = numba.njit(cache=False, fastmath=False)
+    i_plant = tuple(INDEX[f"plant.{f}"] for f in ("J", "v", "n", "K", "m", "l", "K1", "K3", "xi"))
+    i_alpha, i_g, i_gc = INDEX["plant.alpha"], INDEX["plant.g"], INDEX["plant.gamma_c"]
+    i_vsat = INDEX["plant.v_sat"]
+    i_env = tuple(INDEX[f"environment.{f}"] for f in ("k_e", "v_e", "theta_c"))
+    i_nom = tuple(
+        INDEX[f"nominal.{f}"] for f in ("J", "v", "n", "K", "m", "l", "K1", "xi", "alpha", "g")
+    )
+    i_imp = tuple(INDEX[f"impedance.{f}"] for f in ("F_d", "k_e_star", "v_e_star", "threshold"))
+    i_gain = tuple(
+        INDEX[f"gains.{f}"]
+        for f in ("S_p", "S_i", "S_d", "mu", "lam", "k_s", "k_st", "L_free", "L_contact", "phi")
+    )
+    I_J, I_V, I_N, I_K, I_M, I_L, I_K1, I_K3, I_XI = i_plant
+    I_KE, I_VE, I_TC = i_env
+
+    @njit
+    def sign(x):
+        if x > 0.0:
+            return 1.0
+        if x < 0.0:
+            return -1.0
+        return 0.0
+
+    @njit
+    def rhs_force(x2, x3, p):
+        l, k_e, v_e, theta_c = p[I_L], p[I_KE], p[I_VE], p[I_TC]
+        return k_e * l * (x2 - theta_c) + v_e * l * x3 if x2 >= theta_c else 0.0
+
+    @njit
+    def rhs(x0, x1, x2, x3, V, p, stick):
+        J, v, n, K, m, l = p[I_J], p[I_V], p[I_N], p[I_K], p[I_M], p[I_L]
+        K1, K3, xi, alpha, g, gamma_c = p[I_K1], p[I_K3], p[I_XI], p[i_alpha], p[i_g], p[i_gc]
+        delta = x0 - x2
+        gamma_l = K1 * delta + K3 * delta**3
+        c_d = 2.0 * xi * l * math.sqrt(m * K1)
+        omega = n * x1
+        if abs(omega) >= stick:
+            coul = gamma_c * sign(omega)
+        else:
+            coul = sign(V) * min(K * abs(V), gamma_c)
+        a_l = (K * n * V - v * n * n * x1 - n * coul - gamma_l) / (J * n * n)
+        f_e = rhs_force(x2, x3, p)
+        a_t = (
+            gamma_l - c_d * math.cos(alpha * delta) * x3 - m * g * l * math.cos(x2) - f_e * l
+        ) / (m * l * l)
+        return x1, a_l, x3, a_t
+
+    @njit
+    def gl_weights(order, n):
+        w = np.empty(n)
+        w[0] = 1.0
+        for j in range(1, n):
+            w[j] = w[j - 1] * (1.0 - (order + 1.0) / j)
+        return w[::-1].copy()  # reversed: the sum is one contiguous dot product
+
+    @njit
+    def gl(w_rev, scale, hist, k, n_hist):
+        m = min(k + 1, n_hist)
+        return scale * np.dot(w_rev[n_hist - m :], hist[k - m + 1 : k + 1])
+
+    @njit
+    def desired(t):
+        if t < 1.0:
+            th, thd, thdd = 5.0 * t * t, 10.0 * t, 10.0
+        elif t < 3.0:
+            th, thd, thdd = 10.0 * t - 5.0, 10.0, 0.0
+        elif t < 4.0:
+            th, thd, thdd = 10.0 * (4.0 * t - 0.5 * t * t) - 50.0, 10.0 * (4.0 - t), -10.0
+        else:
+            th, thd, thdd = 30.0, 0.0, 0.0
+        deg = math.pi / 180.0
+        return th * deg, thd * deg, thdd * deg
+
+    @njit
+    def run(p, surface, observer, n_steps, dt, n_hist, stick, windows):
+        K1_p, K3_p, v_sat = p[I_K1], p[I_K3], p[i_vsat]
+        J_n, v_n, n_n, K_n, m_n = p[i_nom[0]], p[i_nom[1]], p[i_nom[2]], p[i_nom[3]], p[i_nom[4]]
+        l_n, K1_n, xi_n, alpha_n, g_n = (
+            p[i_nom[5]],
+            p[i_nom[6]],
+            p[i_nom[7]],
+            p[i_nom[8]],
+            p[i_nom[9]],
+        )
+        F_d, k_e_star, v_e_star, threshold = p[i_imp[0]], p[i_imp[1]], p[i_imp[2]], p[i_imp[3]]
+        S_p, S_i, S_d, mu, lam = (
+            p[i_gain[0]],
+            p[i_gain[1]],
+            p[i_gain[2]],
+            p[i_gain[3]],
+            p[i_gain[4]],
+        )
+        k_s, k_st, L_free, L_contact, phi = (
+            p[i_gain[5]],
+            p[i_gain[6]],
+            p[i_gain[7]],
+            p[i_gain[8]],
+            p[i_gain[9]],
+        )
+        k_c, k_p, k_ss, t_f = windows[0], windows[1], windows[2], windows[3]
+        c_d_n = 2.0 * xi_n * l_n * math.sqrt(m_n * K1_n)
+        M_n = J_n * n_n**2 + m_n * l_n**2
+        a_n = -m_n * g_n * l_n / M_n
+        b_n = K_n * n_n / M_n
+        c_n = -(v_n * n_n**2 + c_d_n) / M_n
+        kappa = k_e_star * l_n
+        ve_over_ke = v_e_star / k_e_star
+        n_samples = n_steps + 1
+        frac = surface >= 2
+        nh = n_hist if frac else 1
+        w_mu = gl_weights(mu, nh)
+        w_1mmu = gl_weights(1.0 - mu, nh)
+        w_mlam = gl_weights(-lam, nh)
+        w_2mlmm = gl_weights(2.0 - lam - mu, nh)
+        s_mu, s_1mmu = dt ** (-mu), dt ** (-(1.0 - mu))
+        s_mlam, s_2mlmm = dt**lam, dt ** (-(2.0 - lam - mu))
+        e_hist = np.zeros(n_samples if frac else 1)
+        ed_hist = np.zeros(n_samples if frac else 1)
+        x0 = x1 = x2 = x3 = 0.0
+        d_hat = E = E_dot = integral = V_prev = 0.0
+        sum_ep = sum_ef = sum_u2 = sum_fss = u_max = 0.0
+        t_contact = math.nan
+        for k in range(n_samples):
+            t = k * dt
+            delta = x0 - x2
+            gamma_l = K1_p * delta + K3_p * delta**3
+            _, a_l, _, a_t = rhs(x0, x1, x2, x3, V_prev, p, stick)
+            ddelta = x1 - x3
+            stiff = K1_p + 3.0 * K3_p * delta * delta
+            g_dot = stiff * ddelta
+            g_ddot = stiff * (a_l - a_t) + 6.0 * K3_p * delta * ddelta * ddelta
+            th_hat = x0 - gamma_l / K1_n
+            dth_hat = x1 - g_dot / K1_n
+            ddth_hat = a_l - g_ddot / K1_n
+            F_hat = (
+                gamma_l
+                - m_n * l_n * l_n * ddth_hat
+                - c_d_n * math.cos(alpha_n * (th_hat - x0)) * dth_hat
+                - m_n * g_n * l_n * math.cos(th_hat)
+            ) / l_n
+            contact = F_hat > threshold
+            F_m = F_hat if contact else 0.0
+            th_d, dth_d, ddth_d = desired(t)
+            th_c_star = x0 + ve_over_ke * x1 - F_m / kappa
+            inv_kp = (kappa * (th_d - th_c_star) - F_d) / (F_d * kappa)
+            E_ddot = 100.0 * F_m * inv_kp - 20.0 * E_dot - 100.0 * E
+            e = x0 - (th_d - E)
+            ed = x1 - (dth_d - E_dot)
+            integral += e
+            if frac:
+                e_hist[k] = e
+                ed_hist[k] = ed
+            if surface == 0:
+                sigma = S_p * e + S_d * ed
+                P = (S_p / S_d) * ed
+                Q = 0.0
+            elif surface == 1:
+                sigma = S_p * e + S_i * (dt * integral) + S_d * ed
+                P = (S_p / S_d) * ed
+                Q = (S_i / S_d) * e
+            elif surface == 2:
+                sigma = S_p * e + S_d * gl(w_mu, s_mu, e_hist, k, nh)
+                P = (S_p / S_d) * gl(w_1mmu, s_1mmu, ed_hist, k, nh)
+                Q = 0.0
+            else:
+                sigma = (
+                    S_p * e
+                    + S_i * gl(w_mlam, s_mlam, e_hist, k, nh)
+                    + S_d * gl(w_mu, s_mu, e_hist, k, nh)
+                )
+                P = (S_p / S_d) * gl(w_1mmu, s_1mmu, ed_hist, k, nh)
+                Q = (S_i / S_d) * gl(w_2mlmm, s_2mlmm, e_hist, k, nh)
+            z = -F_m * l_n / M_n
+            u_eq = -(1.0 / b_n) * (
+                P + Q + a_n * math.cos(x0) + c_n * x1 + z - (ddth_d - E_ddot) + (k_s / S_d) * sigma
+            )
+            L = L_contact if contact else L_free
+            if observer:
+                delta_hat = d_hat + L * sigma
+                u_n = -delta_hat / (b_n * S_d)
+            else:
+                delta_hat = 0.0
+                u_n = 0.0
+            u_s = -k_st * min(max(sigma / phi, -1.0), 1.0) / (b_n * S_d)
+            u = u_eq + u_n + u_s
+            V = min(max(u, -v_sat), v_sat)
+            # metrics of section 5 (true tip angle and force)
+            F_e = rhs_force(x2, x3, p)
+            if k <= k_c:
+                err = (th_d - x2) * (180.0 / math.pi)
+                sum_ep += err * err
+            if k >= k_p:
+                sum_ef += (F_d - F_e) ** 2
+            if k >= k_ss:
+                sum_fss += F_e
+            sum_u2 += u * u
+            u_max = max(u_max, abs(u))
+            if contact and math.isnan(t_contact):
+                t_contact = t
+            if k == n_steps:
+                break
+            k1 = rhs(x0, x1, x2, x3, V, p, stick)
+            h = 0.5 * dt
+            k2 = rhs(x0 + h * k1[0], x1 + h * k1[1], x2 + h * k1[2], x3 + h * k1[3], V, p, stick)
+            k3 = rhs(x0 + h * k2[0], x1 + h * k2[1], x2 + h * k2[2], x3 + h * k2[3], V, p, stick)
+            k4 = rhs(
+                x0 + dt * k3[0], x1 + dt * k3[1], x2 + dt * k3[2], x3 + dt * k3[3], V, p, stick
+            )
+            s = dt / 6.0
+            x0 = x0 + s * (k1[0] + 2.0 * k2[0] + 2.0 * k3[0] + k4[0])
+            x1 = x1 + s * (k1[1] + 2.0 * k2[1] + 2.0 * k3[1] + k4[1])
+            x2 = x2 + s * (k1[2] + 2.0 * k2[2] + 2.0 * k3[2] + k4[2])
+            x3 = x3 + s * (k1[3] + 2.0 * k2[3] + 2.0 * k3[3] + k4[3])
+            if observer:
+                d_hat = d_hat + dt * (
+                    -L * (-k_s * sigma + delta_hat + b_n * S_d * u_n + b_n * S_d * u_s)
+                )
+            E_dot = E_dot + dt * E_ddot
+            E = E + dt * E_dot
+            V_prev = V
+        out = np.empty(7)
+        out[0] = math.sqrt(sum_ep * dt / t_f)
+        out[1] = math.sqrt(sum_ef * dt / t_f)
+        out[2] = out[0] + out[1]
+        out[3] = math.sqrt(sum_u2 * dt / t_f)
+        out[4] = t_contact
+        out[5] = sum_fss / (n_samples - k_ss)
+        out[6] = u_max
+        return out
+
+    @numba.njit(parallel=True)
+    def run_batch(P, surface, observer, n_steps, dt, n_hist, stick, windows):
+        out = np.empty((P.shape[0], 7))
+        for i in numba.prange(P.shape[0]):
+            out[i] = run(P[i], surface, observer, n_steps, dt, n_hist, stick, windows)
+        return out
+
+    return run, run_batch
+
+
+_COMPILED: dict = {}
+
+
+def _kernels():
+    if not _COMPILED:
+        _COMPILED["run"], _COMPILED["run_batch"] = _build()
+    return _COMPILED["run"], _COMPILED["run_batch"]
+
+
+def simulate_metrics(
+    vectors: np.ndarray,
+    surface: str,
+    *,
+    observer: bool = True,
+    n_steps: int = 10_000,
+    dt: float = 1e-3,
+    history_length: int | None = None,
+    windows: tuple[float, float, float] = (3.0, 4.5, 8.0),
+    stick_threshold: float = 1e-6,
+    parallel: bool = True,
+) -> np.ndarray:
+    """Metrics (columns :data:`METRICS`) of each row of ``vectors`` (from :func:`pack`).
+
+    ``parallel`` runs the rows with ``prange`` over the cores, else one after another on one.
+    """
+    run, run_batch = _kernels()
+    vectors = np.atleast_2d(np.asarray(vectors, dtype=np.float64))
+    n_hist = n_steps + 1 if history_length is None else int(history_length)
+    t_c, t_p, t_steady = windows
+    win = np.array(
+        [round(t_c / dt), round(t_p / dt), round(t_steady / dt), n_steps * dt], dtype=np.float64
+    )
+    args = (SURFACE_CODES[surface], bool(observer), int(n_steps), float(dt), n_hist)
+    if parallel:
+        return run_batch(vectors, *args, float(stick_threshold), win)
+    return np.stack([run(v, *args, float(stick_threshold), win) for v in vectors])
