@@ -4,9 +4,12 @@ table3 | fig7 ...``.
 Each command is one entry of :data:`COMMANDS`: the module that implements it and a help
 line. A command module exposes ``add_arguments(parser)`` and ``run(args)`` (returning an
 exit code or None) and is imported only when its command runs (``flexjax --help`` imports
-none). This file sets the matplotlib backend, parses and calls; a ``ValueError`` (flexjax
-names the field, its value and the allowed range) is printed as one line and exits with
-code 2, as argparse does. To add a command, write its module and register it here.
+none). This file sets the matplotlib backend, parses and calls. Every expected failure is
+one line on stderr and exit code 2: a usage error (argparse's message, naming the option), a
+``ValueError`` (flexjax and the commands name the field, option or path, the value and what
+is allowed; commands check their paths and options before any computation) and an
+``OSError`` (with its path). A traceback means a bug. To add a command, write its module and
+register it here.
 """
 
 from __future__ import annotations
@@ -50,6 +53,13 @@ COMMANDS: dict[str, Command] = {
 }
 
 
+class Parser(argparse.ArgumentParser):
+    """An argument parser whose usage errors are one line (the option and what is wrong)."""
+
+    def error(self, message: str):
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
 def load(name: str) -> ModuleType:
     """The module of command ``name`` (imported on first use)."""
     return importlib.import_module(COMMANDS[name].module)
@@ -59,7 +69,7 @@ def build_parser(commands: Iterable[str] | None = None) -> argparse.ArgumentPars
     """The parser of every command; the arguments only of ``commands`` (default: all, which
     imports every command module)."""
     full = set(COMMANDS if commands is None else commands)
-    parser = argparse.ArgumentParser(
+    parser = Parser(
         prog=PROG,
         allow_abbrev=False,
         description="Fractional-order sliding-mode impedance control of a flexible arm: "
@@ -89,8 +99,18 @@ def main(argv: Sequence[str] | None = None) -> int:
         return exc.code if isinstance(exc.code, int) else 0
     try:
         code = load(args.command).run(args)
-    except ValueError as exc:
-        message = " ".join(str(exc).split())
-        print(f"{PROG} {args.command}: error: {message}", file=sys.stderr)
+    except (ValueError, OSError) as exc:
+        print(f"{PROG} {args.command}: error: {error_line(exc)}", file=sys.stderr)
         return 2
     return 0 if code is None else int(code)
+
+
+def error_line(exc: ValueError | OSError) -> str:
+    """The one-line message of an expected failure: an ``OSError`` as its reason and path(s)
+    (``Permission denied: results/x.json``), a ``ValueError`` as its text."""
+    if isinstance(exc, OSError) and exc.strerror:
+        paths = [str(p) for p in (exc.filename, exc.filename2) if p is not None]
+        text = ": ".join([exc.strerror, " -> ".join(paths)] if paths else [exc.strerror])
+    else:
+        text = str(exc) or type(exc).__name__
+    return " ".join(text.split())

@@ -1,5 +1,6 @@
 """Helpers shared by the experiment commands: x64, the paper's values, the surfaces' names,
-parameter overrides, one run and its record and metrics as plain dicts."""
+parameter overrides, one run and its record and metrics as plain dicts, the cleanup after a
+killed run."""
 
 from __future__ import annotations
 

@@ -43,6 +43,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> None:
+    options.check_outputs({"--out": args.out, "--out (its .npz)": args.out.with_suffix(".npz")})
     png, npz = make_fig7(args.out, surfaces=args.surfaces, **options.run_options(args))
     print(f"wrote {png}\nwrote {npz}")
 

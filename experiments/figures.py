@@ -45,7 +45,16 @@ def add_figure_options(
 
 
 def figure_options(args: argparse.Namespace) -> dict:
-    """The keyword arguments of a figure function that :func:`add_figure_options` parsed."""
+    """The keyword arguments of a figure function that :func:`add_figure_options` parsed,
+    once the files it will write are known to be writable (``ValueError`` naming the option
+    otherwise)."""
+    options.check_outputs(
+        {
+            "--out": args.out,
+            "--out (its .npz)": Path(args.out).with_suffix(".npz"),
+            "--json": json_path_for(args.out, args.json),
+        }
+    )
     return dict(
         out=args.out, json_path=args.json, surface=args.surface, horizon=args.horizon,
         **options.run_options(args),

@@ -1,12 +1,59 @@
-"""Command-line options shared by the experiments, and the one place that turns them
-into a :class:`flexjax.Config`."""
+"""Command-line options shared by the experiments, the checks of their counts and output
+paths (before any computation), and the one place that turns them into a
+:class:`flexjax.Config`."""
 
 from __future__ import annotations
 
 import argparse
 import math
+import os
+from collections.abc import Callable, Iterable, Mapping
+from pathlib import Path
 
 import flexjax as fj
+
+
+def count(minimum: int = 1) -> Callable[[str], int]:
+    """An argparse type: a whole number >= ``minimum`` (counts, sizes, seeds), refused at
+    parse time with the option's name."""
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            value = None
+        if value is None or value < minimum:
+            raise argparse.ArgumentTypeError(f"{text!r}; allowed: a whole number >= {minimum}")
+        return value
+
+    return parse
+
+
+def positive(text: str) -> float:
+    """An argparse type: a finite number > 0 (rates, caps, durations)."""
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"{text!r}; allowed: a finite number > 0")
+    return value
+
+
+def check_outputs(files: Mapping[str, str | os.PathLike | None]) -> None:
+    """``ValueError`` naming the option and the path of the first output file (option ->
+    path; None: not asked for) that cannot be written (:func:`flexjax.check_output_file`)."""
+    for what, path in files.items():
+        if path is not None:
+            fj.check_output_file(path, what=what)
+
+
+def check_folder(directory: str | os.PathLike, names: Iterable[str], *, what: str) -> None:
+    """``ValueError`` naming ``what`` (``--out-dir``) unless ``directory`` is a writable
+    folder, or can be created, and every file of ``names`` can be written in it."""
+    fj.check_output_dir(directory, what=what)
+    for name in names:
+        fj.check_output_file(Path(directory) / name, what=f"{what} ({name})")
 
 
 def history(text: str) -> int | None:

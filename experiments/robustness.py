@@ -17,6 +17,8 @@ the fraction that regulates within +-2 % of F_d and the fraction that diverged. 
 An interrupted run resumes from its checkpoint (finished chunks are kept); the checkpoint
 is named after a fingerprint of the scenarios, the Config and flexjax's source, so a
 changed run never reuses another's chunks, and it is removed once the report is written.
+A corrupt checkpoint, or one of another run at an explicit ``--checkpoint`` path, is an
+error naming it; ``--fresh`` starts over. Every output path is checked before sampling.
 """
 
 from __future__ import annotations
@@ -69,12 +71,13 @@ ROW_METRICS = RUN_METRIC_KEYS
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
-        "--n", type=int, default=DEFAULT_N, metavar="N",
+        "--n", type=options.count(1), default=DEFAULT_N, metavar="N",
         help=f"number of random scenarios (default: {DEFAULT_N})",
     )  # fmt: skip
     parser.add_argument(
-        "--seed", type=int, default=DEFAULT_SEED, help="seed of the sampling (default: 0)"
-    )
+        "--seed", type=options.count(0), default=DEFAULT_SEED,
+        help="seed of the sampling, >= 0 (default: 0)",
+    )  # fmt: skip
     options.add_surface(parser)
     ranges = parser.add_argument_group(
         "ranges (k_e, v_e log-uniform; m, v, Gamma_c uniform, relative to the nominal value)"
@@ -96,7 +99,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "5 20 (repeatable; a PATH of the defaults replaces its range)",
     )  # fmt: skip
     for option, kind, default, metavar, text in (
-        ("--chunk-size", int, DEFAULT_CHUNK, "N",
+        ("--chunk-size", options.count(1), DEFAULT_CHUNK, "N",
          f"scenarios per compiled call and per checkpoint (default: {DEFAULT_CHUNK})"),
         ("--checkpoint", str, "auto", "PATH|auto|none",
          "NPZ of finished chunks: auto (default: fingerprinted, beside --out, removed after "
@@ -105,6 +108,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
          f"JSON to write; the CSV and the PNGs go beside it (default: {DEFAULT_OUT})"),
     ):  # fmt: skip
         parser.add_argument(option, type=kind, default=default, metavar=metavar, help=text)
+    parser.add_argument(
+        "--fresh", action="store_true",
+        help="start over: discard the chunks of an existing checkpoint (default: resume)",
+    )  # fmt: skip
     options.add_horizon(parser)
     parser.add_argument("--no-progress", action="store_true", help="no progress line")
     options.add_run_options(parser)
@@ -117,10 +124,15 @@ def run(args: argparse.Namespace) -> None:
     )  # fmt: skip
     ranges.update(extra_range(spec) for spec in args.range)
     checkpoint = None if args.checkpoint.lower() == "none" else args.checkpoint
+    files = report_files(args.out)
+    options.check_outputs({"--out" if f == args.out else f"--out (its {f.name})": f for f in files})
+    if checkpoint not in (None, "auto"):
+        fj.check_checkpoint(checkpoint, what="--checkpoint")
     data = run_robustness(
         args.n, seed=args.seed, surface=args.surface, ranges=ranges,
-        chunk_size=args.chunk_size, checkpoint=checkpoint, progress=not args.no_progress,
-        out=args.out, horizon=args.horizon, **options.run_options(args),
+        chunk_size=args.chunk_size, checkpoint=checkpoint, fresh=args.fresh,
+        progress=not args.no_progress, out=args.out, horizon=args.horizon,
+        **options.run_options(args),
     )  # fmt: skip
     print(format_summary(data))
 
@@ -183,6 +195,7 @@ def run_robustness(
     dtype: str = "float64",
     chunk_size: int | None = DEFAULT_CHUNK,
     checkpoint: str | Path | None = "auto",
+    fresh: bool = False,
     progress: bool = True,
     out: str | Path = DEFAULT_OUT,
     plots: bool = True,
@@ -195,18 +208,25 @@ def run_robustness(
         n, seed: number of scenarios and the seed of ``fj.sample``.
         ranges: ``{parameter path: (low, high) | (low, high, "log")}`` (default:
             :func:`default_ranges`); any flexjax parameter path may be sampled.
-        chunk_size: scenarios per compiled call and per checkpoint.
+        chunk_size: scenarios per compiled call and per checkpoint, >= 1 (None: all).
         checkpoint: ``"auto"`` (a fingerprinted file beside ``out``, removed after
             success), a path (kept), or None (no checkpoint).
-        out: the JSON path; the CSV and the PNGs are written beside it.
+        fresh: discard the checkpoint's chunks instead of resuming from them.
+        out: the JSON path; the CSV and the PNGs are written beside it (:func:`report_files`;
+            checked before sampling).
         run_options: ``observer``, ``history_length``, ``horizon`` (as ``flexjax.Config``).
     """
+    out = Path(out)
+    for path in report_files(out, plots=plots):
+        fj.check_output_file(path, what="out" if path == out else f"out's {path.name}")
+    whole = isinstance(chunk_size, (int, np.integer)) and not isinstance(chunk_size, bool)
+    if chunk_size is not None and not (whole and chunk_size >= 1):
+        raise ValueError(f"chunk_size = {chunk_size!r}; allowed: an integer >= 1, or None (all)")
     params = scenario(params, dtype)
     ranges = default_ranges(params) if ranges is None else dict(ranges)
     config = options.make_config(surface, dtype=dtype, **run_options)
     batch = fj.sample(params, ranges, n, seed=seed)
-    chunk = min(int(chunk_size), n) if chunk_size else n
-    out = Path(out)
+    chunk = n if chunk_size is None else min(int(chunk_size), n)
     auto = checkpoint == "auto"
     if auto:
         key = fingerprint(batch, config, params, chunk)
@@ -217,6 +237,7 @@ def run_robustness(
         chunk_size=chunk,
         progress=progress,
         checkpoint=None if checkpoint is None else str(checkpoint),
+        fresh=fresh,
     )
     F_d = float(params.impedance.F_d)
     summary = fj.summarize(result.metrics, F_d=F_d, band=BAND)
@@ -258,14 +279,20 @@ def scenario_rows(batch: fj.Batch, metrics: fj.Metrics, F_d: float) -> list[dict
     return rows
 
 
-def write_report(data: Mapping, out: Path, *, plots: bool = True) -> list[Path]:
-    """The JSON, the CSV and (``plots``) the two PNGs; returns their paths."""
+def report_files(out: Path, *, plots: bool = True) -> list[Path]:
+    """The report's files: the JSON ``out``, the CSV and (``plots``) the two PNGs beside it."""
     files = [out, out.with_suffix(".csv")]
     if plots:
-        files += [
-            plot_histograms(data, out.with_name(out.stem + "_hist.png")),
-            plot_scatter(data, out.with_name(out.stem + "_scatter.png")),
-        ]
+        files += [out.with_name(out.stem + "_hist.png"), out.with_name(out.stem + "_scatter.png")]
+    return files
+
+
+def write_report(data: Mapping, out: Path, *, plots: bool = True) -> list[Path]:
+    """The JSON, the CSV and (``plots``) the two PNGs; returns their paths."""
+    files = report_files(out, plots=plots)
+    if plots:
+        plot_histograms(data, files[2])
+        plot_scatter(data, files[3])
     write_csv(files[1], data["scenarios"])
     fj.write_json_atomic(out, {**data, "files": [str(f) for f in files]})
     return files

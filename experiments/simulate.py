@@ -55,6 +55,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> None:
+    options.check_outputs({"--json": args.json, "--plot": args.plot})
     overrides = {name: getattr(args, name) for name in PARAMETER_HELP}
     overrides = {k: v for k, v in overrides.items() if v is not None}
     params, config, result = common.run_single(

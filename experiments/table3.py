@@ -23,6 +23,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> None:
+    options.check_outputs({"--json": args.json})
     rows = run_table3(surfaces=args.surfaces, **options.run_options(args))
     print(format_table3(rows, title=describe(**options.run_options(args))))
     if args.json is not None:

@@ -12,7 +12,11 @@ memory. Robust mode tunes on a seeded training batch and reports a disjoint held
 Writes into ``--out-dir``: ``tune.json`` (the results), ``history_<method>.csv/.json``,
 ``convergence.png`` (best J against simulations, all three methods), ``transients.png``
 (Fig. 7-like panels: Table II, gradient-tuned and CMA-ES gains) and the checkpoints that
-``--resume`` continues from (``checkpoint_tuned.npz``, ``checkpoint_cmaes.npz``).
+``--resume`` continues from (``checkpoint_tuned.npz``, ``checkpoint_cmaes.npz``). Both are
+fingerprinted with everything their run depends on (the objective, the start and the
+method's settings: iterations, learning rate, popsize, seed, budget, ...): a corrupt one or
+another run's is an error naming the file, never reused; ``--fresh`` starts over. The
+options, the output folder and every file in it are checked before the gradient phase.
 """
 
 from __future__ import annotations
@@ -36,6 +40,16 @@ from .tune_report import format_table, plot_convergence, plot_transients
 
 MODES = ("nominal", "robust")
 TUNING_HISTORY = 1000  # GL samples while tuning (full memory for PI^lambda D^mu)
+CHECKPOINTS = {"tuned": "checkpoint_tuned.npz", "cmaes": "checkpoint_cmaes.npz"}
+OUTPUTS = (
+    "tune.json", "convergence.png", "transients.png",
+    *(f"history_{m}.{ext}" for m in ("tuned", "cmaes", "random") for ext in ("json", "csv")),
+)  # fmt: skip
+# Options fields that count (command-line option, smallest value).
+COUNTS = {
+    "iters": ("--iters", 1), "n_train": ("--n-train", 1), "n_held_out": ("--n-held-out", 1),
+    "popsize": ("--popsize", 2), "seed": ("--seed", 0),
+}  # fmt: skip
 __all__ = ["Options", "add_arguments", "format_table", "run", "run_tune"]
 
 
@@ -62,6 +76,14 @@ class Options:
     rmsv_cap: float | None = None
     popsize: int = 16
     progress: bool = True
+
+    def __post_init__(self):
+        if self.mode not in MODES:
+            raise ValueError(f"mode {self.mode!r}; allowed: {list(MODES)}")
+        for name, (option, low) in COUNTS.items():
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < low:
+                raise ValueError(f"{option} {value!r}; allowed: a whole number >= {low}")
 
     def tuning_history(self) -> int | None:
         if self.history != -1:
@@ -95,14 +117,20 @@ def _history_files(directory: Path, method: str, history: list) -> None:
     fj.write_text_atomic(directory / f"history_{method}.csv", buf.getvalue())
 
 
+def check_directory(directory: Path) -> None:
+    """``ValueError`` naming ``--out-dir`` unless every file of a run can be written there."""
+    options.check_folder(directory, OUTPUTS, what="--out-dir")
+    for name in CHECKPOINTS.values():
+        fj.check_checkpoint(directory / name, what=f"--out-dir ({name})")
+
+
 def run_tune(opts: Options) -> dict:
     """Tune, run the baselines at the same budget, evaluate all four gain sets; returns the
-    results (what ``tune.json`` holds)."""
-    if opts.mode not in MODES:
-        raise ValueError(f"mode {opts.mode!r}; allowed: {list(MODES)}")
+    results (what ``tune.json`` holds). The output folder and (``resume``) the checkpoints
+    are checked first: ``ValueError`` naming the file before any simulation."""
     enable_x64()
     directory = opts.directory()
-    directory.mkdir(parents=True, exist_ok=True)
+    check_directory(directory)
     base = fj.preset("paper")
     exact_config = options.make_config(opts.surface)
     config = options.make_config(opts.surface, history_length=opts.tuning_history())
@@ -114,28 +142,23 @@ def run_tune(opts: Options) -> dict:
     settings = tu.Settings(
         optimizer=opts.optimizer, iters=opts.iters, learning_rate=opts.learning_rate
     )
+    cmaes = tu.CMAES(popsize=opts.popsize, seed=opts.seed)
+    if opts.resume:
+        for name, method in (("tuned", settings), ("cmaes", cmaes)):
+            tu.check_checkpoint(directory / CHECKPOINTS[name], objective, z0, method)
+    directory.mkdir(parents=True, exist_ok=True)
+    start_from = dict(resume=opts.resume, progress=opts.progress)
 
     tuned = tu.optimize(
-        objective,
-        z0,
-        settings,
-        checkpoint=directory / "checkpoint_tuned.npz",
-        resume=opts.resume,
-        progress=opts.progress,
-        label=f"tune {opts.optimizer}",
-    )
+        objective, z0, settings, checkpoint=directory / CHECKPOINTS["tuned"],
+        label=f"tune {opts.optimizer}", **start_from,
+    )  # fmt: skip
     wall = {"tuned": tuned.wall_s}  # summed over resumed runs
     _history_files(directory, "tuned", tuned.history)
     budget = tuned.n_sims
 
     cma = tu.search(
-        objective,
-        z0,
-        budget,
-        tu.CMAES(popsize=opts.popsize, seed=opts.seed),
-        checkpoint=directory / "checkpoint_cmaes.npz",
-        resume=opts.resume,
-        progress=opts.progress,
+        objective, z0, budget, cmaes, checkpoint=directory / CHECKPOINTS["cmaes"], **start_from
     )
     wall["cmaes"] = cma.wall_s
     _history_files(directory, "cmaes", cma.history)
@@ -233,7 +256,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "reported on a disjoint held-out batch (default: nominal)",
     )  # fmt: skip
     parser.add_argument(
-        "--iters", type=int, default=d.iters, metavar="N",
+        "--iters", type=options.count(1), default=d.iters, metavar="N",
         help=f"gradient iterations (default {d.iters})",
     )  # fmt: skip
     parser.add_argument("--surface", default=d.surface, help="sliding surface (default pd_mu)")
@@ -247,12 +270,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "gate and sat); results are still evaluated on the exact model",
     )  # fmt: skip
     parser.add_argument(
-        "--seed", type=int, default=d.seed,
-        help="seed of the training batch and of the baselines (default 0)",
+        "--seed", type=options.count(0), default=d.seed,
+        help="seed of the training batch and of the baselines, >= 0 (default 0)",
     )  # fmt: skip
-    parser.add_argument(
-        "--resume", action="store_true", help="continue from the checkpoints in --out-dir"
-    )
+    start = parser.add_mutually_exclusive_group()
+    for flag, text in (
+        ("--resume", "continue from the checkpoints in --out-dir (refused unless this run "
+         "wrote them)"),
+        ("--fresh", "start over, overwriting the checkpoints in --out-dir (the default)"),
+    ):  # fmt: skip
+        start.add_argument(flag, action="store_true", help=text)
     parser.add_argument(
         "--out-dir", type=Path, default=None, metavar="DIR",
         help="output folder (default results/tune/<mode>_<surface>)",
@@ -265,7 +292,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def _add_tuning_arguments(group, d: Options) -> None:
     group.add_argument(
-        "--lr", type=float, default=d.learning_rate,
+        "--lr", type=options.positive, default=d.learning_rate,
         help=f"Adam learning rate in z (default {d.learning_rate})",
     )  # fmt: skip
     group.add_argument(
@@ -285,11 +312,11 @@ def _add_tuning_arguments(group, d: Options) -> None:
         "Gamma_c; default) or k_e (k_e in [10, 1000] N/m only)",
     )  # fmt: skip
     group.add_argument(
-        "--n-train", type=int, default=d.n_train,
+        "--n-train", type=options.count(1), default=d.n_train,
         help=f"robust mode: training scenarios (default {d.n_train})",
     )  # fmt: skip
     group.add_argument(
-        "--n-held-out", type=int, default=d.n_held_out,
+        "--n-held-out", type=options.count(1), default=d.n_held_out,
         help=f"held-out scenarios (default {d.n_held_out})",
     )  # fmt: skip
     group.add_argument(
@@ -298,12 +325,12 @@ def _add_tuning_arguments(group, d: Options) -> None:
         "pi_lambda_d_mu); reported numbers always use full memory",
     )  # fmt: skip
     group.add_argument(
-        "--rmsv-cap", type=float, default=None, metavar="V",
+        "--rmsv-cap", type=options.positive, default=None, metavar="V",
         help="penalise RMSV above this (V) in J",
     )  # fmt: skip
     group.add_argument(
-        "--popsize", type=int, default=d.popsize,
-        help=f"CMA-ES and random-search population (default {d.popsize})",
+        "--popsize", type=options.count(2), default=d.popsize,
+        help=f"CMA-ES and random-search population, >= 2 (default {d.popsize})",
     )  # fmt: skip
     group.add_argument("--quiet", action="store_true", help="no progress lines")
 
@@ -326,6 +353,7 @@ def run(args: argparse.Namespace) -> int | None:
     opts = options_from_args(args)
     if opts.surface not in fj.SURFACES:
         options.make_config(opts.surface)  # raises the ValueError naming Config.surface
+    options.check_outputs({"--json": args.json})
     try:
         results = run_tune(opts)
     except KeyboardInterrupt:

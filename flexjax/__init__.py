@@ -41,6 +41,11 @@ from ._params import Params as Params
 from ._params import Plant as Plant
 from ._params import check_lyapunov as check_lyapunov
 from ._params import preset as preset
+from ._paths import check_checkpoint as check_checkpoint
+from ._paths import check_input_file as check_input_file
+from ._paths import check_output_dir as check_output_dir
+from ._paths import check_output_file as check_output_file
+from ._paths import load_npz as load_npz
 from ._plant import PlantState as PlantState
 from ._progress import Progress as Progress
 from ._scenarios import Batch as Batch

@@ -12,19 +12,22 @@ import jax.numpy as jnp
 import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
-from ._config import Config
+from ._config import Config, is_integer
 from ._files import save_npz_atomic
 from ._fingerprint import fingerprint
+from ._memory import check_fits
 from ._params import Params
+from ._paths import check_checkpoint, load_npz
 from ._progress import Progress
 from ._scenarios import Batch
-from ._simulate import Result, _run, check_dtype
+from ._simulate import Result, Series, _run, check_config
 
 
 def batch_axes(params: Params):
     """Per-leaf vmap axes (0 for 1-D leaves, None for scalars) and the batch size.
 
-    Raises ``ValueError`` naming the leaves whose lengths disagree.
+    Raises ``ValueError`` naming the leaves (``Params.plant.m``) whose lengths disagree, or
+    that are empty.
     """
     leaves, treedef = jax.tree_util.tree_flatten_with_path(params)
     sizes = {}
@@ -39,6 +42,12 @@ def batch_axes(params: Params):
         axes.append(0 if ndim == 1 else None)
         if ndim == 1:
             sizes[jax.tree_util.keystr(path)] = np.shape(leaf)[0]
+    empty = [k for k, v in sizes.items() if v == 0]
+    if empty:
+        raise ValueError(
+            f"Params{empty[0]} is an empty batch (length 0); allowed: a 1-D batch of at least "
+            "one value"
+        )
     if len(set(sizes.values())) > 1:
         raise ValueError(
             "batched parameters have different lengths: "
@@ -94,17 +103,69 @@ def _save_chunks(path, chunks, fingerprint):
     save_npz_atomic(path, n_chunks=len(chunks), **flat)
 
 
-def _load_chunks(path, template, fingerprint):
-    """Finished chunks of a checkpoint made for the same batch, or [] for any other."""
-    leaves, treedef = jax.tree_util.tree_flatten(template)
-    with np.load(path) as data:
-        if "fingerprint" not in data or str(data["fingerprint"]) != fingerprint:
-            return []
-        n = int(data["n_chunks"])
-        return [
-            jax.tree_util.tree_unflatten(treedef, [data[f"c{i}_{j}"] for j in range(len(leaves))])
-            for i in range(n)
-        ]
+_FIX = "allowed: a checkpoint of this batch; pass fresh=True (--fresh) to discard it and start over"
+
+
+def _load_chunks(path, fingerprint, template):
+    """Finished chunks of the checkpoint of this batch (``template()``: the shapes of one
+    chunk); ``ValueError`` naming the file when it is corrupt or of another batch."""
+    data = load_npz(path, what="checkpoint", fix=_FIX)
+    if "fingerprint" not in data or data.get("n_chunks", np.zeros(0)).shape != ():
+        raise ValueError(f"checkpoint {path}: not a checkpoint of simulate_batch; {_FIX}")
+    found = str(data["fingerprint"])
+    if found != fingerprint:
+        raise ValueError(
+            f"checkpoint {path} was written for another batch/config (fingerprint {found}, "
+            f"this run {fingerprint}); {_FIX}"
+        )
+    leaves, treedef = jax.tree_util.tree_flatten(template())
+    chunks = []
+    for i in range(int(data["n_chunks"])):
+        arrays = [data.get(f"c{i}_{j}") for j in range(len(leaves))]
+        for got, want in zip(arrays, leaves):
+            if got is None or got.shape != want.shape or got.dtype != want.dtype:
+                raise ValueError(f"checkpoint {path}: chunk {i} has another layout; {_FIX}")
+        chunks.append(jax.tree_util.tree_unflatten(treedef, arrays))
+    return chunks
+
+
+def _inputs(batch, config) -> tuple[Params, Config]:
+    """The Params of a Batch (or Params) and a checked Config (default: ``Config()``)."""
+    config = Config() if config is None else config
+    params = batch.params if isinstance(batch, Batch) else batch
+    if not isinstance(params, Params):
+        raise ValueError(f"batch = {batch!r} must be a flexjax.Batch or flexjax.Params")
+    check_config(config)
+    return params, config
+
+
+def _chunk_size(chunk_size) -> int:
+    if not is_integer(chunk_size) or chunk_size < 1:
+        raise ValueError(f"chunk_size = {chunk_size!r}; allowed: an integer >= 1")
+    return int(chunk_size)
+
+
+def _series_values(series: bool) -> int:
+    return len(Series._fields) if series else 0
+
+
+def _gains_batched(axes: Params) -> bool:
+    """Whether a leaf of the gains (the fractional orders) is batched."""
+    return any(ax == 0 for ax in jax.tree_util.tree_leaves(axes.gains))
+
+
+def _check_chunks_fit(what, config, series, axes, chunk_size, devices, host_bytes) -> None:
+    """The memory estimate of chunks of ``chunk_size`` scenarios over ``devices``."""
+    check_fits(
+        what,
+        config,
+        series_values=_series_values(series),
+        scenarios=chunk_size,
+        batched_orders=_gains_batched(axes),
+        devices=devices,
+        host_bytes=host_bytes,
+        hints=(f"a smaller chunk_size (now {chunk_size})",) if chunk_size > 1 else (),
+    )
 
 
 def simulate_batch(
@@ -115,7 +176,8 @@ def simulate_batch(
     chunk_size: int | None = None,
     devices=None,
     progress: bool = False,
-    checkpoint: str | None = None,
+    checkpoint: str | os.PathLike | None = None,
+    fresh: bool = False,
 ) -> Result:
     """Simulate a batch of scenarios: one ``vmap`` under one compile.
 
@@ -129,36 +191,49 @@ def simulate_batch(
         devices: devices to shard the batch axis over (default: all local devices).
         progress: print a progress line per chunk.
         checkpoint: NPZ path; finished chunks are saved there atomically after each chunk and
-            reloaded on a rerun of the same batch (same values, config and chunking: a
-            fingerprint is stored with them; a checkpoint of another batch is ignored and
-            overwritten), so an interrupted sweep loses nothing.
+            reloaded on a rerun of the same batch (same values, config, series and chunking:
+            a fingerprint is stored with them), so an interrupted sweep loses nothing. The
+            path is checked before any work; a corrupt checkpoint, or one written for
+            another batch or config, raises ``ValueError`` naming the file.
+        fresh: do not read an existing checkpoint: start over (the first finished chunk
+            replaces it).
 
     Returns:
         ``Result`` with a leading batch axis on every leaf (NumPy arrays); the per-scenario
         ``metrics.status`` says ok / saturated / diverged.
+
+    Raises ``ValueError`` before any work for bad input, and when the estimated memory of a
+    chunk (and of the gathered results) exceeds the memory available.
     """
-    config = Config() if config is None else config
-    params = batch.params if isinstance(batch, Batch) else batch
-    if not isinstance(params, Params):
-        raise ValueError(f"batch = {batch!r} must be a flexjax.Batch or flexjax.Params")
-    check_dtype(config)
+    params, config = _inputs(batch, config)
     axes, axes_key, size = batch_axes(params)
     devices = list(jax.local_devices() if devices is None else devices)
     if chunk_size is None:
         chunk_size = min(size, 256 if series else 1024)
-    if isinstance(chunk_size, bool) or not isinstance(chunk_size, int) or chunk_size < 1:
-        raise ValueError(f"chunk_size = {chunk_size!r}; allowed: an integer >= 1")
-    chunk_size = min(chunk_size, size)
+    chunk_size = min(_chunk_size(chunk_size), size)
     chunk_size = -(-chunk_size // len(devices)) * len(devices)  # a multiple of the devices
-    treedef = jax.tree_util.tree_structure(params)
-    fn = _compiled(axes_key, treedef, config, series)
+    if not isinstance(fresh, bool):
+        raise ValueError(f"fresh = {fresh!r}; allowed: True or False")
+    if checkpoint is not None:
+        checkpoint = str(check_checkpoint(checkpoint, what="checkpoint"))
     n_chunks = -(-size // chunk_size)
+    itemsize = np.dtype(config.dtype).itemsize
+    host_values = _series_values(series) * config.n_samples  # chunks, then concatenated: 2x
+    host_bytes = 2 * n_chunks * chunk_size * host_values * itemsize
+    _check_chunks_fit("simulate_batch", config, series, axes, chunk_size, devices, host_bytes)
+    treedef = jax.tree_util.tree_structure(params)
+
+    def compiled():
+        return _compiled(axes_key, treedef, config, series)
+
+    def template():  # the shapes of one chunk's result, traced only to check a checkpoint
+        return jax.eval_shape(compiled(), _take(params, axes_key, np.zeros(chunk_size, int)))
 
     chunks = []
     digest = _fingerprint(params, config, series, chunk_size) if checkpoint else ""
-    if checkpoint and os.path.exists(checkpoint):
-        template = jax.eval_shape(fn, _take(params, axes_key, np.zeros(chunk_size, int)))
-        chunks = _load_chunks(checkpoint, template, digest)[:n_chunks]
+    if checkpoint and not fresh and os.path.exists(checkpoint):
+        chunks = _load_chunks(checkpoint, digest, template)[:n_chunks]
+    fn = compiled()
     with Progress(n_chunks, "simulate_batch", enabled=progress) as bar:
         bar.update(len(chunks), "(from checkpoint)" if chunks else "")
         for c in range(len(chunks), n_chunks):
@@ -179,11 +254,19 @@ def simulate_vmap(params: Params, config: Config | None = None, *, series: bool 
 
     Leaves of ``params`` with a leading axis are batched, the others shared. Use this
     inside ``jax.grad``/``jax.jit`` (e.g. for robust tuning); use :func:`simulate_batch` for
-    large sweeps (chunks, sharding, progress, checkpoints).
+    large sweeps (chunks, sharding, progress, checkpoints). A batch whose estimated memory
+    exceeds the memory available is refused (``ValueError``) before anything is traced.
     """
-    config = Config() if config is None else config
-    check_dtype(config)
-    _, axes_key, _ = batch_axes(params)
+    params, config = _inputs(params, config)
+    axes, axes_key, size = batch_axes(params)
+    check_fits(
+        "simulate_vmap",
+        config,
+        series_values=_series_values(series),
+        scenarios=size,
+        batched_orders=_gains_batched(axes),
+        hints=("fewer scenarios per call (simulate_batch runs them in chunks)",),
+    )
     treedef = jax.tree_util.tree_structure(params)
     return _compiled(axes_key, treedef, config, series)(params)
 
@@ -236,14 +319,10 @@ def compile_batch(
     is rounded up to a multiple of their number. The executable is the one
     :func:`simulate_batch` runs for the same configuration and chunk size.
     """
-    config = Config() if config is None else config
-    params = batch.params if isinstance(batch, Batch) else batch
-    if not isinstance(params, Params):
-        raise ValueError(f"batch = {batch!r} must be a flexjax.Batch or flexjax.Params")
-    check_dtype(config)
-    integer = isinstance(chunk_size, (int, np.integer)) and not isinstance(chunk_size, bool)
-    if not integer or chunk_size < 1:
-        raise ValueError(f"chunk_size = {chunk_size!r}; allowed: an integer >= 1")
+    params, config = _inputs(batch, config)
+    axes, _, _ = batch_axes(params)
+    chunk_size = _chunk_size(chunk_size)
     devices = list(jax.local_devices() if devices is None else devices)
-    chunk_size = -(-int(chunk_size) // len(devices)) * len(devices)
+    chunk_size = -(-chunk_size // len(devices)) * len(devices)
+    _check_chunks_fit("compile_batch", config, series, axes, chunk_size, devices, 0)
     return BatchProgram(params, config, chunk_size, series, devices)

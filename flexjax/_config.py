@@ -5,11 +5,29 @@ from __future__ import annotations
 import dataclasses
 import math
 
+import numpy as np
+
 from ._operators import get_operator, operator_names
 from ._surfaces import surface_names
 
 ANGLE_CHOICES = ("load", "tip")
 DTYPES = ("float64", "float32")
+
+
+def plain_scalar(value):
+    """A NumPy bool, integer or float scalar as the Python one (a Config stays hashable)."""
+    if isinstance(value, np.bool_):
+        return bool(value)
+    if isinstance(value, np.integer):
+        return int(value)
+    if isinstance(value, np.floating):
+        return float(value)
+    return value
+
+
+def is_integer(value) -> bool:
+    """A Python or NumPy integer, not a bool."""
+    return isinstance(value, (int, np.integer)) and not isinstance(value, (bool, np.bool_))
 
 
 def _fail(field: str, value, allowed: str) -> None:
@@ -19,6 +37,9 @@ def _fail(field: str, value, allowed: str) -> None:
 @dataclasses.dataclass(frozen=True)
 class Config:
     """Static choices of a run (hashable; changing one recompiles).
+
+    NumPy scalars are accepted where Python ones are (``np.int64(10)`` for an integer) and
+    stored as the Python ones.
 
     Attributes:
         surface: sliding surface, "pd" (A.4), "pid" (A.1), "pd_mu" (A.7),
@@ -74,6 +95,8 @@ class Config:
     remat: bool = True
 
     def __post_init__(self):
+        for f in dataclasses.fields(self):
+            object.__setattr__(self, f.name, plain_scalar(getattr(self, f.name)))
         if self.surface not in surface_names():
             _fail("surface", self.surface, f"one of {list(surface_names())}")
         if self.fractional not in operator_names():

@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import os
 
+import numpy as np
+
 _FLAG = "--xla_force_host_platform_device_count"
 
 
@@ -20,8 +22,10 @@ def use_host_devices(n: int | None = None) -> bool:
     a device count. GPUs are unaffected.
     """
     n = (os.cpu_count() or 1) if n is None else n
-    if isinstance(n, bool) or not isinstance(n, int) or n < 1:
+    integer = isinstance(n, (int, np.integer)) and not isinstance(n, (bool, np.bool_))
+    if not integer or n < 1:
         raise ValueError(f"n = {n!r} host devices; allowed: an integer >= 1")
+    n = int(n)
     flags = os.environ.get("XLA_FLAGS", "")
     if _FLAG in flags:
         return False

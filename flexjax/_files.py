@@ -3,12 +3,14 @@
 A file is written to a temporary file in the same folder, flushed and ``fsync``'ed, then
 moved onto its target with ``os.replace`` (atomic on POSIX). A reader, a resumed run or a run
 killed at any instant (Ctrl-C, SIGKILL) sees the previous complete file or the new complete
-one, never a partial file, and a failed write leaves no temporary file behind.
+one, never a partial file; a failed write leaves no temporary file behind, and the next
+successful write of a file removes what a writer killed before its cleanup left beside it.
 """
 
 from __future__ import annotations
 
 import contextlib
+import glob
 import json
 import math
 import os
@@ -42,6 +44,10 @@ def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
         with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp)
         raise
+    # a writer of this file killed before its cleanup (SIGKILL) left its temporary file
+    for stale in path.parent.glob(f".{glob.escape(path.name)}.*.tmp"):
+        with contextlib.suppress(FileNotFoundError):
+            stale.unlink()
 
 
 def json_ready(value):

@@ -71,6 +71,15 @@ class GrunwaldLetnikov(FractionalOperator):
             (lag_in >= 0)[..., None], weights[jnp.clip(lag_in, 0, n_w - 1)], 0.0
         )  # (B, B, n_ops)
 
+    @classmethod
+    def memory_bytes(cls, n_orders, *, config, n_total, itemsize):
+        """The reversed history (state) and the weights: the slab, n_orders x B x (N_h - 1)."""
+        n_history, block = config.n_history, config.block_size
+        n_old = max(n_history - 1, 1)
+        state = (n_total + n_old + block * (n_orders + 1)) * itemsize
+        weights = block * n_old + block * block + max(n_history, block + 1)
+        return state, n_orders * weights * itemsize
+
     def init(self):
         """Zero history, zero old part, empty block."""
         history = jnp.zeros((self.n_total + self.n_old,), self.dtype)  # reversed, zero-padded

@@ -7,7 +7,7 @@ import json
 
 import numpy as np
 
-from ._config import Config
+from ._config import Config, plain_scalar
 from ._params import Params, preset
 
 _GROUPS = ("plant", "nominal", "environment", "impedance", "gains", "band")
@@ -49,14 +49,14 @@ def params_from_dict(data: dict, base: Params | None = None) -> Params:
                 f"allowed: {list(type(current).field_names)}"
             )
         for name, value in fields.items():
-            if isinstance(value, bool) or not isinstance(value, (int, float, list)):
+            number = isinstance(value, (int, float, np.integer, np.floating, list))
+            if isinstance(value, (bool, np.bool_)) or not number:
                 raise ValueError(
                     f"params[{group!r}][{name!r}] = {value!r} has type {type(value).__name__}; "
                     "allowed: a number (or a list of numbers for a batch)"
                 )
-        changes[group] = current.replace(
-            **{k: (np.asarray(v, float) if isinstance(v, list) else v) for k, v in fields.items()}
-        )
+        # a list becomes a 1-D batch, element by element checked (flexjax.Plant etc.)
+        changes[group] = current.replace(**fields)
     return base.replace(**changes)
 
 
@@ -74,6 +74,7 @@ def config_from_dict(data: dict) -> Config:
     if unknown:
         raise ValueError(f"unknown Config key(s) {sorted(unknown)}; allowed: {sorted(fields)}")
     defaults = Config()
+    data = {key: plain_scalar(value) for key, value in data.items()}  # NumPy scalars as Python's
     for key, value in data.items():
         default = getattr(defaults, key)
         kind = type(default) if default is not None else int
@@ -91,15 +92,27 @@ def config_from_dict(data: dict) -> Config:
 
 
 def load_json(path: str) -> tuple[Params, Config]:
-    """Read ``{"params": {...}, "config": {...}}`` (both optional) from a JSON file."""
-    with open(path) as f:
-        try:
+    """Read ``{"params": {...}, "config": {...}}`` (both optional) from a JSON file.
+
+    Every failure (unreadable file, not UTF-8, not JSON, a bad value) is a ``ValueError``
+    whose message starts with ``path``.
+    """
+    try:
+        with open(path, encoding="utf-8") as f:
             data = json.load(f)
-        except json.JSONDecodeError as exc:
-            raise ValueError(f"{path}: not valid JSON ({exc})") from exc
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"{path}: not valid JSON ({exc})") from exc
+    except UnicodeDecodeError as exc:
+        raise ValueError(f"{path}: not UTF-8 text ({exc}); allowed: a JSON file") from exc
+    except OSError as exc:
+        reason = exc.strerror or exc
+        raise ValueError(f"{path}: cannot be read ({reason}); allowed: a JSON file") from exc
     if not isinstance(data, dict):
         raise ValueError(f"{path}: the top level must be an object with 'params' and/or 'config'")
     unknown = set(data) - {"params", "config"}
     if unknown:
         raise ValueError(f"{path}: unknown key(s) {sorted(unknown)}; allowed: ['config', 'params']")
-    return params_from_dict(data.get("params", {})), config_from_dict(data.get("config", {}))
+    try:
+        return params_from_dict(data.get("params", {})), config_from_dict(data.get("config", {}))
+    except ValueError as exc:
+        raise ValueError(f"{path}: {exc}") from exc

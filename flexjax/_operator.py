@@ -60,6 +60,18 @@ class FractionalOperator(abc.ABC):
             orders, config.n_history, n_total, config.block_size, config.dt, dtype, **options
         )
 
+    @classmethod
+    def memory_bytes(cls, n_orders: int, *, config, n_total: int, itemsize: int):
+        """Estimated bytes of one operator of a run, from shapes only (nothing is traced).
+
+        Returns ``(state, constants)``: the state one scenario carries through the scan, and
+        the constants made from the orders (one copy per scenario when the orders are
+        batched). ``simulate`` compares the sum over a run with the free memory before it
+        starts. The default, ``(0, 0)``, suits operators of O(1) memory per signal.
+        """
+        del n_orders, config, n_total, itemsize
+        return 0, 0
+
     @abc.abstractmethod
     def init(self):
         """The state before the first sample (an empty history)."""

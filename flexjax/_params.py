@@ -1,7 +1,8 @@
 """Parameters of the closed loop (Tables I and II of the paper, completed by SPEC).
 
 Each class is an immutable pytree: every field is an array leaf that can be batched
-(a 1-D array of values) and differentiated. Angles are in rad, everything in SI.
+(a non-empty 1-D array of values; a list of numbers is converted to one, element by element
+checked) and differentiated. Angles are in rad, everything in SI.
 """
 
 from __future__ import annotations

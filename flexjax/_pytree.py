@@ -1,8 +1,10 @@
 """Frozen dataclasses registered as JAX pytrees, with range validation at construction.
 
 Every field declared with :func:`bounded` is an array leaf (what can be batched and
-differentiated); validation runs in ``__init__`` only, never when JAX rebuilds the
-pytree inside a transformation.
+differentiated): a scalar or a non-empty 1-D batch. A list or tuple of numbers is converted
+to a 1-D float64 array (a batch) at construction, every element checked. Validation runs in
+``__init__`` only, never when JAX rebuilds the pytree inside a transformation. The pytrees
+are registered with keys, so a path names its fields (``Params.plant.m``).
 """
 
 from __future__ import annotations
@@ -41,27 +43,63 @@ def _is_concrete(value: Any) -> bool:
     return not isinstance(value, jax.core.Tracer)
 
 
-def check_field(owner: str, name: str, value: Any, meta: dict) -> None:
-    """Raise ``ValueError`` naming ``owner.name``, its value and the allowed range."""
+def _allowed(meta: dict) -> str:
+    unit = f" {meta['unit']}" if meta["unit"] else ""
+    return f"a real number in {describe_range(meta)}{unit}"
+
+
+def is_real_number(value: Any) -> bool:
+    """A real scalar (Python or NumPy int or float); not a bool, string, None or sequence."""
+    if isinstance(value, (str, bytes, bool, np.bool_, list, tuple)) or value is None:
+        return False
+    try:
+        arr = np.asarray(value)
+    except Exception:  # pragma: no cover - exotic inputs
+        return False
+    return arr.ndim == 0 and arr.dtype.kind in "fiu"
+
+
+def list_to_batch(label: str, values: list | tuple, allowed: str) -> np.ndarray:
+    """A list (or tuple) of real numbers as a 1-D float64 batch; ``ValueError`` naming
+    ``label`` and the first element that is not a number (a string, bool, None, a list)."""
+    for i, item in enumerate(values):
+        if not is_real_number(item):
+            raise ValueError(
+                f"{label} = {values!r}: element {i} = {item!r} is not a number; "
+                f"allowed: {allowed} (or a flat list of such numbers, a 1-D batch)"
+            )
+    return np.asarray(values, dtype=np.float64)
+
+
+def check_field(owner: str, name: str, value: Any, meta: dict) -> Any:
+    """Raise ``ValueError`` naming ``owner.name``, its value and the allowed range.
+
+    Returns the value, a list or tuple of numbers converted to a 1-D float64 array.
+    """
     if not _is_concrete(value):
-        return
+        return value
+    label = f"{owner}.{name}"
     if isinstance(value, (str, bytes)) or value is None or isinstance(value, bool):
-        raise ValueError(
-            f"{owner}.{name} = {value!r} is not a number; allowed: a real number in "
-            f"{describe_range(meta)}{' ' + meta['unit'] if meta['unit'] else ''}"
-        )
+        raise ValueError(f"{label} = {value!r} is not a number; allowed: {_allowed(meta)}")
+    if isinstance(value, (list, tuple)):
+        value = list_to_batch(label, value, _allowed(meta))
     try:
         arr = np.asarray(value)
     except Exception as exc:  # pragma: no cover - exotic inputs
-        raise ValueError(f"{owner}.{name} = {value!r} cannot be read as a number") from exc
+        raise ValueError(f"{label} = {value!r} cannot be read as a number") from exc
     if arr.dtype.kind not in "fiu":
         raise ValueError(
-            f"{owner}.{name} = {value!r} has dtype {arr.dtype}; allowed: a real float or int "
+            f"{label} = {value!r} has dtype {arr.dtype}; allowed: a real float or int "
             f"in {describe_range(meta)}"
         )
     if arr.ndim > 1:
         raise ValueError(
-            f"{owner}.{name} has shape {arr.shape}; allowed: a scalar or a 1-D batch of values"
+            f"{label} has shape {arr.shape}; allowed: a scalar or a 1-D batch of values"
+        )
+    if arr.ndim == 1 and arr.size == 0:
+        raise ValueError(
+            f"{label} is an empty batch (shape (0,)); allowed: a scalar or a 1-D batch of "
+            "at least one value"
         )
     arr = arr.astype(np.float64)
     unit = f" {meta['unit']}" if meta["unit"] else ""
@@ -73,9 +111,10 @@ def check_field(owner: str, name: str, value: Any, meta: dict) -> None:
         shown = float(arr[bad].ravel()[0]) if arr.ndim else float(arr)
         where = "" if arr.ndim == 0 else f" (element {int(np.argmax(bad))} of the batch)"
         raise ValueError(
-            f"{owner}.{name} = {shown!r}{unit}{where} is out of range; allowed: a finite value "
+            f"{label} = {shown!r}{unit}{where} is out of range; allowed: a finite value "
             f"in {describe_range(meta)}{unit}"
         )
+    return value
 
 
 def pytree_dataclass(cls: type) -> type:
@@ -85,7 +124,8 @@ def pytree_dataclass(cls: type) -> type:
     def __post_init__(self):
         for f in dataclasses.fields(self):
             if "low" in f.metadata:
-                check_field(cls.__name__, f.name, getattr(self, f.name), f.metadata)
+                value = check_field(cls.__name__, f.name, getattr(self, f.name), f.metadata)
+                object.__setattr__(self, f.name, value)
         if user_post_init is not None:
             user_post_init(self)
 
@@ -93,8 +133,13 @@ def pytree_dataclass(cls: type) -> type:
     cls = dataclasses.dataclass(frozen=True, eq=False)(cls)
     names = tuple(f.name for f in dataclasses.fields(cls))
 
+    keys = tuple(jax.tree_util.GetAttrKey(n) for n in names)
+
     def flatten(obj):
         return tuple(getattr(obj, n) for n in names), None
+
+    def flatten_with_keys(obj):
+        return tuple(zip(keys, (getattr(obj, n) for n in names))), None
 
     def unflatten(_, children):
         obj = object.__new__(cls)
@@ -125,5 +170,6 @@ def pytree_dataclass(cls: type) -> type:
     cls.replace = replace
     cls.__repr__ = __repr__
     cls.field_names = names
-    jax.tree_util.register_pytree_node(cls, flatten, unflatten)
+    # with keys, so that a path reads Params.plant.m (jax.tree_util.keystr)
+    jax.tree_util.register_pytree_with_keys(cls, flatten_with_keys, unflatten, flatten)
     return cls

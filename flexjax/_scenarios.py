@@ -14,7 +14,9 @@ import math
 
 import numpy as np
 
+from ._config import is_integer
 from ._params import Params
+from ._pytree import is_real_number, list_to_batch
 
 GROUPS = ("plant", "nominal", "environment", "impedance", "gains", "band")
 _BARE_SEARCH = ("plant", "environment", "impedance", "gains")
@@ -69,10 +71,22 @@ class Batch:
 
 
 def _as_list(name, values):
-    arr = np.asarray(values, dtype=float)
+    label = f"grid values for {name!r}"
+    if isinstance(values, (list, tuple)):
+        arr = list_to_batch(label, values, "a real number")
+    else:
+        arr = np.asarray(values)
+    if arr.dtype.kind not in "fiu":
+        raise ValueError(f"{label} = {values!r} has dtype {arr.dtype}; allowed: real numbers")
     if arr.ndim != 1 or arr.size == 0:
-        raise ValueError(f"grid values for {name!r} must be a non-empty 1-D list, got {values!r}")
-    return arr
+        raise ValueError(f"{label} must be a non-empty 1-D list, got {values!r}")
+    return arr.astype(float)
+
+
+def _real(name: str, which: str, value) -> float:
+    if not is_real_number(value):
+        raise ValueError(f"range for {name!r}: {which} = {value!r} is not a real number")
+    return float(value)
 
 
 def grid(base: Params, values: dict) -> Batch:
@@ -92,8 +106,11 @@ def grid(base: Params, values: dict) -> Batch:
 def sample(base: Params, ranges: dict, n: int, seed: int = 0) -> Batch:
     """``n`` seeded random scenarios; ``ranges[name] = (low, high)`` (uniform) or
     ``(low, high, "log")`` (log-uniform)."""
-    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
+    if not is_integer(n) or n < 1:
         raise ValueError(f"n = {n!r} scenarios; allowed: an integer >= 1")
+    if not is_integer(seed) or seed < 0:
+        raise ValueError(f"seed = {seed!r}; allowed: an integer >= 0")
+    n, seed = int(n), int(seed)
     if not ranges:
         raise ValueError("sample needs at least one parameter range")
     rng = np.random.default_rng(seed)
@@ -104,7 +121,7 @@ def sample(base: Params, ranges: dict, n: int, seed: int = 0) -> Batch:
             raise ValueError(
                 f"range for {name!r} = {spec!r}; allowed: (low, high) or (low, high, 'log')"
             )
-        low, high = float(spec[0]), float(spec[1])
+        low, high = _real(name, "low", spec[0]), _real(name, "high", spec[1])
         kind = spec[2] if len(spec) == 3 else "uniform"
         if kind not in ("uniform", "log"):
             raise ValueError(f"range kind for {name!r} = {kind!r}; allowed: 'uniform' or 'log'")

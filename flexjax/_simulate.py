@@ -16,6 +16,7 @@ import numpy as np
 
 from ._config import Config
 from ._impedance import ImpedanceState
+from ._memory import check_fits
 from ._metrics import Metrics, finalize, init_sums
 from ._operators import get_operator
 from ._params import Params
@@ -190,8 +191,10 @@ def _run(params: Params, config: Config, series: bool):
 _run_jit = jax.jit(_run, static_argnames=("config", "series"))
 
 
-def check_dtype(config: Config) -> None:
-    """float64 needs x64 mode; say so instead of silently computing in float32."""
+def check_config(config: Config) -> None:
+    """A ``Config``, and float64 only in x64 mode (not silently computed in float32)."""
+    if not isinstance(config, Config):
+        raise ValueError(f"config = {config!r} must be a flexjax.Config")
     if config.dtype == "float64" and not jax.config.jax_enable_x64:
         raise ValueError(
             "Config.dtype = 'float64' needs 64-bit JAX; allowed: call "
@@ -223,12 +226,15 @@ def simulate(params: Params, config: Config | None = None, *, series: bool = Tru
     Returns:
         ``Result(metrics, series)``; ``metrics.status`` is 0 ok, 1 saturated, 2 diverged.
         Differentiable with respect to every leaf of ``params``.
+
+    Bad input raises ``ValueError`` naming it (``Params.plant.m``), and so does a run whose
+    estimated memory (series, fractional histories) exceeds the memory available, before
+    anything is allocated (``FLEXJAX_AVAILABLE_MEMORY``, in bytes, overrides the measurement).
     """
     config = Config() if config is None else config
     if not isinstance(params, Params):
         raise ValueError(f"params = {params!r} must be a flexjax.Params (see flexjax.preset)")
-    if not isinstance(config, Config):
-        raise ValueError(f"config = {config!r} must be a flexjax.Config")
-    check_dtype(config)
+    check_config(config)
     _check_scalar_params(params)
+    check_fits("simulate", config, series_values=len(Series._fields) if series else 0)
     return _run_jit(params, config, series)

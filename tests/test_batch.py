@@ -131,8 +131,10 @@ def test_mismatched_batch_lengths_are_rejected():
         plant=base.plant.replace(m=np.array([0.04, 0.05])),
         environment=base.environment.replace(k_e=np.array([10.0, 20.0, 30.0])),
     )
-    with pytest.raises(ValueError, match="different lengths"):
+    with pytest.raises(ValueError, match="different lengths") as info:
         fj.simulate_batch(params, fj.Config(horizon=0.5, t_c=0.1, t_p=0.2, t_steady=0.3))
+    assert "Params.plant.m: 2" in str(info.value)
+    assert "Params.environment.k_e: 3" in str(info.value)
 
 
 def test_sharded_over_four_host_devices_equals_unsharded():
@@ -168,9 +170,16 @@ def test_checkpoint_of_another_batch_is_not_reused(tmp_path):
     first = fj.sample(base, {"environment.k_e": (10.0, 1000.0, "log")}, n=4, seed=1)
     second = fj.sample(base, {"environment.k_e": (10.0, 1000.0, "log")}, n=4, seed=2)
     fj.simulate_batch(first, config, chunk_size=2, checkpoint=path)
-    resumed = fj.simulate_batch(second, config, chunk_size=2, checkpoint=path)
+    # refused, naming the file and the way out, instead of silently overwritten
+    with pytest.raises(ValueError, match=r"sweep\.npz was written for another batch.*fresh=True"):
+        fj.simulate_batch(second, config, chunk_size=2, checkpoint=path)
+    resumed = fj.simulate_batch(second, config, chunk_size=2, checkpoint=path, fresh=True)
     fresh = fj.simulate_batch(second, config, chunk_size=2)
     for a, b in zip(resumed.metrics, fresh.metrics):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    # the checkpoint now holds the second batch, and a rerun resumes from it
+    again = fj.simulate_batch(second, config, chunk_size=2, checkpoint=path)
+    for a, b in zip(again.metrics, fresh.metrics):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
 
 

@@ -280,3 +280,75 @@ def test_aggregations():
     assert soft[0] == pytest.approx(2.5, rel=1e-2) and soft[2] == pytest.approx(4.0, rel=1e-2)
     with pytest.raises(ValueError, match="aggregation"):
         tu.Objective(tu.Space.create(), fj.Config(), fj.preset(), aggregation="median")
+
+
+@pytest.mark.parametrize(
+    "content", [b"PK\003\004x", b"x\n", b"", b"\x93NUMPY"], ids=["zip", "text", "empty", "npy"]
+)
+def test_corrupt_checkpoint_is_a_value_error_naming_it(smooth, tmp_path, content):
+    objective, z0 = smooth
+    path = tmp_path / "bad.npz"
+    path.write_bytes(content)
+    for call in (
+        lambda: tu.load_checkpoint(path),
+        lambda: tu.optimize(objective, z0, tu.Settings(iters=2), checkpoint=path, resume=True,
+                            progress=False),
+        lambda: tu.search(objective, z0, 8, tu.RandomSearch(popsize=4), checkpoint=path,
+                          resume=True, progress=False),
+    ):  # fmt: skip
+        with pytest.raises(ValueError, match="bad.npz") as info:
+            call()
+        assert "start over" in str(info.value)
+    # An NPZ that is not a tuning checkpoint (no record) is refused the same way.
+    np.savez(path, z=np.zeros(3))
+    with pytest.raises(ValueError, match="bad.npz.*not a tuning checkpoint"):
+        tu.load_checkpoint(path)
+
+
+def test_search_checkpoint_of_another_search_is_refused(smooth, tmp_path):
+    """The CMA-ES checkpoint carries the fingerprint of the method's settings (popsize, step,
+    seed), the objective and the start, and the budget: any change is refused, naming the
+    file; the same search resumes to the uninterrupted result."""
+    pytest.importorskip("cma")
+    objective, z0 = smooth
+    path = tmp_path / "cma.npz"
+    whole = tu.search(objective, z0, 12, tu.CMAES(popsize=4, seed=3), progress=False)
+    first = tu.search(objective, z0, 8, tu.CMAES(popsize=4, seed=3), checkpoint=path,
+                      progress=False)  # fmt: skip
+    assert first.n_sims == 8
+    for method, budget in (
+        (tu.CMAES(popsize=8, seed=3), 12),
+        (tu.CMAES(popsize=4, seed=4), 12),
+        (tu.CMAES(popsize=4, sigma0=0.3, seed=3), 12),
+        (tu.RandomSearch(popsize=4, seed=3), 12),
+        (tu.CMAES(popsize=4, seed=3), 12),  # the budget differs from the checkpoint's 8
+    ):
+        with pytest.raises(ValueError, match="cma.npz belongs to another run") as info:
+            tu.search(objective, z0, budget, method, checkpoint=path, resume=True,
+                      progress=False)  # fmt: skip
+        assert "--fresh" in str(info.value)
+    other = tu.Objective(objective.space, objective.config, objective.params, weight=2.0)
+    with pytest.raises(ValueError, match="another run"):
+        tu.search(other, z0, 8, tu.CMAES(popsize=4, seed=3), checkpoint=path, resume=True,
+                  progress=False)  # fmt: skip
+    with pytest.raises(ValueError, match="another run"):
+        tu.check_checkpoint(path, objective, z0, tu.CMAES(popsize=8, seed=3))
+    tu.check_checkpoint(path, objective, z0, tu.CMAES(popsize=4, seed=3))  # the same: fine
+    again = tu.search(objective, z0, 8, tu.CMAES(popsize=4, seed=3), checkpoint=path,
+                      resume=True, progress=False)  # fmt: skip
+    assert again.z.tobytes() == first.z.tobytes() and again.history == first.history
+    assert len(whole.history) == 3 and whole.history[:2] == first.history
+
+
+def test_search_methods_validate_their_settings():
+    for bad, field in (
+        (lambda: tu.CMAES(popsize=0), "CMAES.popsize"),
+        (lambda: tu.CMAES(popsize=1), "CMAES.popsize"),
+        (lambda: tu.CMAES(seed=-1), "CMAES.seed"),
+        (lambda: tu.CMAES(sigma0=0.0), "CMAES.sigma0"),
+        (lambda: tu.RandomSearch(popsize=0), "RandomSearch.popsize"),
+        (lambda: tu.RandomSearch(step=float("nan")), "RandomSearch.step"),
+    ):
+        with pytest.raises(ValueError, match=field):
+            bad()
+    assert tu.CMAES(popsize=np.int64(4)).popsize == 4

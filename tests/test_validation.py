@@ -49,6 +49,15 @@ BAD_PARAMS = [
     ("complex value", fj.Gains, dict(S_p=1 + 2j), ["Gains.S_p", "complex"]),
     ("2-D array", fj.Plant, dict(m=np.ones((2, 2))), ["Plant.m", "(2, 2)", "1-D"]),
     ("bad element of a batch", fj.Plant, dict(m=np.array([0.04, -0.01])), ["element 1"]),
+    ("empty batch", fj.Plant, dict(m=np.array([])), ["Plant.m", "empty batch"]),
+    ("empty list", fj.Gains, dict(mu=[]), ["Gains.mu", "empty batch"]),
+    ("string in a list", fj.Plant, dict(m=[0.04, "a"]), ["Plant.m", "element 1 = 'a'"]),
+    ("bool in a list", fj.Plant, dict(m=[True]), ["Plant.m", "element 0 = True"]),
+    ("None in a list", fj.Plant, dict(m=[0.04, None]), ["Plant.m", "element 1 = None"]),
+    ("nested list", fj.Plant, dict(m=[[0.04], [0.05]]), ["Plant.m", "element 0 = [0.04]"]),
+    ("NaN in a list", fj.Plant, dict(m=[0.04, math.nan]), ["Plant.m", "nan", "element 1"]),
+    ("bad element of a list", fj.Gains, dict(mu=[0.5, 1.5]), ["Gains.mu", "1.5", "element 1"]),
+    ("array of strings", fj.Plant, dict(m=np.array(["a"])), ["Plant.m", "dtype <U1"]),
 ]
 
 

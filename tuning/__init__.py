@@ -13,14 +13,17 @@ Built on flexjax's public API only. The pieces, one per module:
 - :func:`search` with :class:`CMAES` or :class:`RandomSearch` (``_baselines.py``): baselines
   at an equal budget.
 - ``_cost.py``: the cost model (simulations per gradient), ``_scenarios.py``: training and
-  held-out batches, ``_evaluate.py``: reports and the T/2, T/4 check, ``_checkpoint.py``.
+  held-out batches, ``_evaluate.py``: reports and the T/2, T/4 check, ``_checkpoint.py``:
+  atomic, fingerprinted checkpoints (a corrupt or foreign one is refused, naming the file).
 """
 
 from ._baselines import CMAES as CMAES
 from ._baselines import RandomSearch as RandomSearch
 from ._baselines import SearchResult as SearchResult
 from ._baselines import search as search
+from ._checkpoint import check_checkpoint as check_checkpoint
 from ._checkpoint import load_checkpoint as load_checkpoint
+from ._checkpoint import run_fingerprint as run_fingerprint
 from ._checkpoint import save_checkpoint as save_checkpoint
 from ._cost import GRADIENT_COST as GRADIENT_COST
 from ._cost import gradient_sims as gradient_sims

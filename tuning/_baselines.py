@@ -9,7 +9,9 @@ exceed the budget.
 A method is a frozen dataclass of its settings with the ask/tell interface :func:`search`
 drives: ``init(z0) -> state``, ``ask(state, best_z, *, first) -> Z`` (popsize, d),
 ``tell(state, Z, values, *, improved) -> state``, and ``save(state)`` / ``load(arrays)`` for the
-checkpoint (named arrays).
+checkpoint (named arrays). The checkpoint records the fingerprint of the method's settings, the
+objective and the start (``run_fingerprint``) and the budget; a resumed search refuses any
+other one.
 
 CMA-ES draws from NumPy's global generator, seeded by ``cma`` from ``seed + 1`` (cma treats
 seed 0 as "random"); the checkpoint stores the pickled strategy and that generator's state.
@@ -28,7 +30,7 @@ import numpy as np
 
 import flexjax as fj
 
-from ._checkpoint import load_checkpoint, save_checkpoint
+from ._checkpoint import RESTART, load_run, restore, run_fingerprint, save_checkpoint
 from ._objective import Objective
 
 
@@ -63,6 +65,20 @@ def _row(n_sims, values, aux, best, i):
     )
 
 
+def _check_method(method, *, popsize: int, positive: tuple[str, ...]) -> None:
+    """``ValueError`` naming the field of a search method outside its range: ``popsize``
+    an integer >= ``popsize``, ``seed`` an integer >= 0, the ``positive`` fields > 0."""
+    kind = type(method).__name__
+    for name, low in (("popsize", popsize), ("seed", 0)):
+        value = getattr(method, name)
+        if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < low:
+            raise ValueError(f"{kind}.{name} = {value!r}; allowed: an integer >= {low}")
+    for name in positive:
+        value = getattr(method, name)
+        if not (isinstance(value, (int, float, np.number)) and math.isfinite(value) and value > 0):
+            raise ValueError(f"{kind}.{name} = {value!r}; allowed: a finite number > 0")
+
+
 @dataclasses.dataclass(frozen=True)
 class CMAES:
     """CMA-ES (``cma.CMAEvolutionStrategy``, ask/tell) in z from ``z0`` with step ``sigma0``.
@@ -76,6 +92,9 @@ class CMAES:
     seed: int = 0  # cma is seeded with seed + 1 (cma takes 0 as "random")
     label = "cma-es"  # progress label
     name = "cma-es"  # SearchResult.method
+
+    def __post_init__(self):
+        _check_method(self, popsize=2, positive=("sigma0",))
 
     def init(self, z0: np.ndarray):
         import cma
@@ -132,6 +151,9 @@ class RandomSearch:
     label = "random search"  # progress label
     name = "random"  # SearchResult.method
 
+    def __post_init__(self):
+        _check_method(self, popsize=1, positive=("step", "shrink"))
+
     def init(self, z0: np.ndarray) -> _Greedy:
         return _Greedy(rng=np.random.default_rng(self.seed), step=self.step)
 
@@ -172,17 +194,18 @@ def search(
         budget: simulations allowed; the run stops before a population would exceed it.
         method: :class:`CMAES` or :class:`RandomSearch` (its settings).
         checkpoint: NPZ path written atomically after every population.
-        resume: continue from ``checkpoint`` if it exists.
+        resume: continue from ``checkpoint`` if it exists; a corrupt file or another
+            search's (other method settings, objective, start or budget) raises ``ValueError``
+            naming it.
         progress: print a progress line to stderr.
     """
     z0 = np.asarray(z0, dtype=np.float64)
     cost = method.popsize * objective.n_scenarios
+    key = run_fingerprint(objective, z0, method)
+    if checkpoint is not None:
+        fj.check_checkpoint(checkpoint, what="checkpoint")
     if checkpoint is not None and resume and Path(checkpoint).exists():
-        arrays, record = load_checkpoint(checkpoint)
-        state = method.load(arrays)
-        best_z, best_J = arrays["best_z"], record["best_J"]
-        history, n_sims = record["history"], record["n_sims"]
-        wall0 = record.get("wall_s", 0.0)
+        state, best_z, best_J, history, n_sims, wall0 = _resume(checkpoint, key, method, budget)
     else:
         state = method.init(z0)
         best_z, best_J, history, n_sims, wall0 = z0, math.inf, [], 0, 0.0
@@ -205,6 +228,8 @@ def search(
                     checkpoint,
                     {**method.save(state), "best_z": best_z},
                     {
+                        "fingerprint": key,
+                        "budget": budget,
                         "best_J": best_J,
                         "history": history,
                         "n_sims": n_sims,
@@ -214,3 +239,18 @@ def search(
             bar.update(1, f"best J {best_J:.4f} sims {n_sims}")
     wall = wall0 + time.perf_counter() - start
     return SearchResult(best_z, best_J, history, n_sims, wall, method.name)
+
+
+def _resume(path, key: str, method, budget: int):
+    """``(state, best_z, best_J, history, n_sims, wall_s)`` of the checkpoint at ``path``,
+    written by the same search (fingerprint ``key``, same ``budget``)."""
+    arrays, record = load_run(path, key, budget=budget)
+    try:
+        state = method.load(arrays)
+    except Exception as exc:  # an unpickling error of any kind: the file is not usable
+        raise ValueError(
+            f"checkpoint {path}: the {method.name} state cannot be read ({exc!r}); {RESTART}"
+        ) from None
+    (best_z,) = restore(path, arrays, ["best_z"])
+    best_J, history, n_sims = restore(path, record, ("best_J", "history", "n_sims"))
+    return state, best_z, best_J, history, n_sims, record.get("wall_s", 0.0)

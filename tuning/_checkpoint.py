@@ -1,14 +1,21 @@
-"""Checkpoints: one NPZ file of named arrays plus a JSON record, written atomically.
+"""Checkpoints: one NPZ file of named arrays plus a JSON record, written atomically, and the
+fingerprint of the run that wrote it.
 
 The file goes through ``flexjax.atomic_path`` (a temporary file beside the target, fsync'ed,
 then moved onto it with ``os.replace``). A reader, a resumed run or a run killed at any
 instant (Ctrl-C, SIGKILL) therefore sees either the previous complete checkpoint or the new
 complete one, never a partial file. Arrays are stored bit for bit (float64), so a resumed run
 continues with identical numbers.
+
+A run stores :func:`run_fingerprint` (its objective, start and settings) in the record and
+resumes only from a checkpoint with the same one; a corrupt file or another run's raises a
+``ValueError`` naming the file and how to start over, never a silent reuse. Writing a
+checkpoint removes the temporary files of that checkpoint a killed run left behind.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from pathlib import Path
 
@@ -17,6 +24,12 @@ import numpy as np
 import flexjax as fj
 
 FORMAT = 1
+RESTART = "to start over, run without resume (flexjax tune: --fresh) or delete the file"
+
+# The objective's own settings (its fields besides space, config and params).
+_OBJECTIVE_SETTINGS = (
+    "weight", "aggregation", "tau", "alpha", "penalty", "rmsv_cap", "cap_weight", "mode",
+)  # fmt: skip
 
 
 def save_checkpoint(path, arrays: dict, record: dict) -> Path:
@@ -28,12 +41,78 @@ def save_checkpoint(path, arrays: dict, record: dict) -> Path:
 
 
 def load_checkpoint(path) -> tuple[dict, dict]:
-    """``(arrays, record)`` from a checkpoint written by :func:`save_checkpoint`."""
-    with np.load(Path(path), allow_pickle=False) as data:
-        record = json.loads(str(data["__record__"]))
-        arrays = {k: data[k] for k in data.files if k != "__record__"}
+    """``(arrays, record)`` from a checkpoint written by :func:`save_checkpoint`.
+
+    A file that is not one (corrupt, truncated, another format) raises ``ValueError``
+    naming it.
+    """
+    arrays = fj.load_npz(path, what="checkpoint", fix=RESTART)
+    try:
+        record = json.loads(str(arrays.pop("__record__")))
+    except (KeyError, ValueError):
+        record = None
+    if not isinstance(record, dict):
+        raise ValueError(f"checkpoint {path}: no valid record, not a tuning checkpoint; {RESTART}")
     if record.get("format") != FORMAT:
         raise ValueError(
-            f"checkpoint {path} has format {record.get('format')!r}; allowed: {FORMAT}"
+            f"checkpoint {path} has format {record.get('format')!r}; allowed: {FORMAT}; {RESTART}"
         )
     return arrays, record
+
+
+def run_fingerprint(objective, z0, settings) -> str:
+    """A hash of everything that determines a run: the objective (space, config, its own
+    settings, the scenarios), the start ``z0`` and ``settings`` (a dataclass: ``Settings``
+    of :func:`~tuning.optimize`, or the method of :func:`~tuning.search`, named by its
+    class)."""
+    o = objective
+    fields = dataclasses.asdict(settings)
+    if getattr(settings, "name", None) is not None:  # a search method: its name is a setting
+        fields = {"method": settings.name, **fields}
+    return fj.fingerprint(
+        dict(
+            settings=fields,
+            space=o.space.describe(),
+            config=o.config,
+            objective={name: getattr(o, name) for name in _OBJECTIVE_SETTINGS},
+            z0=np.asarray(z0, dtype=np.float64),
+            params=o.params,
+        )
+    )
+
+
+def load_run(path, key: str, **expected) -> tuple[dict, dict]:
+    """``(arrays, record)`` of the checkpoint at ``path`` if the run of fingerprint ``key``
+    wrote it and its record holds the ``expected`` values (e.g. ``budget``); else
+    ``ValueError`` naming the file and how to start over."""
+    arrays, record = load_checkpoint(path)
+    if record.get("fingerprint") != key:
+        raise ValueError(
+            f"checkpoint {path} belongs to another run (fingerprint {record.get('fingerprint')}"
+            f" != {key}); allowed: resume with the same objective, settings and start; " + RESTART
+        )
+    for name, value in expected.items():
+        if record.get(name) != value:
+            raise ValueError(
+                f"checkpoint {path} belongs to another run ({name} {record.get(name)!r} != "
+                f"{value!r}); {RESTART}"
+            )
+    return arrays, record
+
+
+def check_checkpoint(path, objective, z0, settings) -> None:
+    """Before a resumed run starts: ``ValueError`` unless the checkpoint at ``path`` is
+    missing or readable and made by the run of ``objective``, ``z0`` and ``settings`` (see
+    :func:`run_fingerprint`)."""
+    if Path(path).exists():
+        fj.check_checkpoint(path, what="checkpoint")
+        load_run(path, run_fingerprint(objective, z0, settings))
+
+
+def restore(path, stored: dict, names) -> list:
+    """``stored[name]`` for each of ``names`` (of a checkpoint's arrays or record); a
+    missing one raises ``ValueError`` naming the checkpoint."""
+    missing = [name for name in names if name not in stored]
+    if missing:
+        raise ValueError(f"checkpoint {path}: {missing} missing; {RESTART}")
+    return [stored[name] for name in names]

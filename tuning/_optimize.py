@@ -34,7 +34,7 @@ import optax
 
 import flexjax as fj
 
-from ._checkpoint import load_checkpoint, save_checkpoint
+from ._checkpoint import RESTART, load_run, restore, run_fingerprint, save_checkpoint
 from ._cost import gradient_sims, value_sims
 from ._objective import Objective, summary
 
@@ -271,27 +271,6 @@ def _value_with_gradient_rule(objective: Objective):
     return f
 
 
-def fingerprint(objective: Objective, settings: Settings, z0) -> str:
-    """A hash of everything that determines a run (refuses resuming a different one)."""
-    o = objective
-    return fj.fingerprint(
-        dict(
-            settings=dataclasses.asdict(settings),
-            space=o.space.describe(),
-            config=o.config,
-            objective={name: getattr(o, name) for name in _OBJECTIVE_SETTINGS},
-            z0=np.asarray(z0, dtype=np.float64),
-            params=o.params,
-        )
-    )
-
-
-# The objective's own settings (its fields besides space, config and params).
-_OBJECTIVE_SETTINGS = (
-    "weight", "aggregation", "tau", "alpha", "penalty", "rmsv_cap", "cap_weight", "mode",
-)  # fmt: skip
-
-
 def optimize(
     objective: Objective,
     z0,
@@ -309,8 +288,9 @@ def optimize(
         objective: J and its gradient.
         z0: start, shape (d,).
         settings: optimiser, iterations, early stopping, budget.
-        checkpoint: NPZ path written atomically after every iteration.
-        resume: continue from ``checkpoint`` if it exists (it must belong to the same run).
+        checkpoint: NPZ path written atomically after every iteration (checked first).
+        resume: continue from ``checkpoint`` if it exists; a corrupt file or another run's
+            (:func:`~tuning.run_fingerprint`) raises ``ValueError`` naming it.
         progress: print a progress line (J, RMSE, RMSV per iteration) to stderr.
         label: progress label.
         on_iteration: called as ``on_iteration(row)`` after each checkpoint (e.g. to write the
@@ -320,9 +300,11 @@ def optimize(
     z0 = np.asarray(z0, dtype=np.float64)
     if z0.shape != (objective.space.dim,):
         raise ValueError(f"z0 has shape {z0.shape}; allowed: ({objective.space.dim},)")
+    if checkpoint is not None:
+        fj.check_checkpoint(checkpoint, what="checkpoint")
     step = (_LbfgsStep if settings.optimizer == "lbfgs" else _AdamStep)(objective, settings)
     traces_before = step.traces
-    key = fingerprint(objective, settings, z0)
+    key = run_fingerprint(objective, z0, settings)
     state_leaves, treedef = jax.tree_util.tree_flatten(step.transform.init(jnp.asarray(z0)))
     loop = LoopState.start(z0, [np.asarray(a) for a in state_leaves], objective.n_scenarios)
     if resume and checkpoint is not None and Path(checkpoint).exists():
@@ -457,21 +439,15 @@ def _save(path, key: str, loop: LoopState) -> None:
 
 
 def _restore(path, key: str, state_template: list) -> LoopState:
-    arrays, record = load_checkpoint(path)
-    if record.get("fingerprint") != key:
-        raise ValueError(
-            f"checkpoint {path} belongs to another run (fingerprint {record.get('fingerprint')}"
-            f" != {key}); allowed: resume with the same objective, settings and start, or "
-            "start afresh without --resume"
-        )
-    state = [arrays[f"state_{i}"] for i in range(record["n_state"])]
-    for got, want in zip(state, state_template):
-        if got.shape != np.shape(want) or got.dtype != np.asarray(want).dtype:
-            raise ValueError(f"checkpoint {path}: optimiser state does not match this run")
+    arrays, record = load_run(path, key)
+    names = ["z", "best_z", "best_grad", *(f"state_{i}" for i in range(len(state_template)))]
+    z, best_z, best_grad, *state = restore(path, arrays, names)
+    if record.get("n_state") != len(state_template) or any(
+        got.shape != np.shape(want) or got.dtype != np.asarray(want).dtype
+        for got, want in zip(state, state_template)
+    ):
+        raise ValueError(f"checkpoint {path}: optimiser state does not match this run; {RESTART}")
+    values = restore(path, record, _RECORD_KEYS)
     return LoopState(
-        z=arrays["z"],
-        state=state,
-        best_z=arrays["best_z"],
-        best_grad=arrays["best_grad"],
-        **{k: record[k] for k in _RECORD_KEYS},
+        z=z, state=state, best_z=best_z, best_grad=best_grad, **dict(zip(_RECORD_KEYS, values))
     )

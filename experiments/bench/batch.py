@@ -43,7 +43,7 @@ import numpy as np
 import flexjax as fj
 
 from ..common import enable_x64
-from ..options import add_horizon, history
+from ..options import add_horizon, count, history, positive
 from ..reference import simulate_reference
 from ..robustness import default_ranges
 from .hlo import step_body_stats
@@ -263,11 +263,11 @@ def format_bench(result: dict) -> str:
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--sizes", type=int, nargs="+", default=list(SIZES))
+    parser.add_argument("--sizes", type=count(1), nargs="+", default=list(SIZES))
     parser.add_argument("--surfaces", nargs="+", default=list(FRACTIONAL_SURFACES))
-    parser.add_argument("--repeats", type=int, default=3, help="runs per row (best)")
+    parser.add_argument("--repeats", type=count(1), default=3, help="runs per row (best)")
     parser.add_argument(
-        "--max-repeat-s", type=float, default=30.0,
+        "--max-repeat-s", type=positive, default=30.0,
         help="stop repeating a row once its runs have taken this long (default: 30 s)",
     )  # fmt: skip
     parser.add_argument(
@@ -283,7 +283,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--fractional", choices=["gl", "soe", "oustaloup"], default="gl")
     add_horizon(parser)
     parser.add_argument(
-        "--devices", type=int, default=1,
+        "--devices", type=count(1), default=1,
         help="XLA host devices per row (> 1: rows sharded as simulate_batch does)",
     )  # fmt: skip
     parser.add_argument("--child", nargs=2, metavar=("SURFACE", "SIZE"), help=argparse.SUPPRESS)

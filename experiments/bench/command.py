@@ -9,7 +9,7 @@ from pathlib import Path
 import jax
 
 from ..common import enable_x64
-from ..options import add_horizon
+from ..options import add_horizon, check_outputs, count, positive
 from . import batch, core
 from .gradient import gradient_row
 from .machine import load_average, log
@@ -33,17 +33,17 @@ def _add_suite_arguments(parser: argparse.ArgumentParser) -> None:
     )
     size.add_argument("--full", action="store_true", help="the whole matrix (hours on 2 cores)")
     parser.add_argument("--surfaces", nargs="+", help="throughput surfaces")
-    parser.add_argument("--sizes", type=int, nargs="+", help="batch sizes")
+    parser.add_argument("--sizes", type=count(1), nargs="+", help="batch sizes")
     parser.add_argument("--dtypes", nargs="+", choices=["float64", "float32"])
     parser.add_argument("--methods", nargs="+", help="gl-full, gl-<N>, soe")
     parser.add_argument("--devices", nargs="+", help="device counts per row: integers or 'all'")
     add_horizon(parser)
-    parser.add_argument("--repeats", type=int, help="throughput runs per row (best)")
-    parser.add_argument("--max-repeat-s", type=float, help="stop repeating a row after this")
+    parser.add_argument("--repeats", type=count(1), help="throughput runs per row (best)")
+    parser.add_argument("--max-repeat-s", type=positive, help="stop repeating a row after this")
     parser.add_argument("--gradient-surface", nargs="+", help="surfaces of the gradient rows")
     parser.add_argument("--gradient-methods", nargs="+", help="gl-full, gl-<N>, soe")
     parser.add_argument("--gradient-modes", nargs="+", help="primal, grad, jacfwd")
-    parser.add_argument("--gradient-size", type=int, help="scenarios of J (default: 64)")
+    parser.add_argument("--gradient-size", type=count(1), help="scenarios of J (default: 64)")
     parser.add_argument("--no-gradient", action="store_true", help="skip the gradient rows")
     parser.add_argument("--no-reference", action="store_true", help="skip the NumPy loop")
     parser.add_argument("--no-micro", action="store_true", help="skip the micro-benchmarks")
@@ -72,7 +72,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    """Run the suite (or the table named by the subcommand) and print its tables."""
+    """Run the suite (or the table named by the subcommand) and print its tables; the
+    ``--json`` path is checked first."""
+    check_outputs({"--json": args.json})
     if getattr(args, "bench_table", None) is not None:
         return TABLES[args.bench_table][0].run(args)
     if args.gradient_child:

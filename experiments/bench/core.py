@@ -27,7 +27,7 @@ import numpy as np
 import flexjax as fj
 
 from ..common import enable_x64
-from ..options import add_surfaces, make_config
+from ..options import add_surfaces, count, make_config
 from ..reference import metrics_reference, simulate_reference
 from .machine import best_of, compile_ahead, load_average, log, machine, quiet
 from .settings import FRACTIONAL_SURFACES
@@ -153,9 +153,9 @@ def format_bench(result: dict) -> str:
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_surfaces(parser)
     parser.add_argument("--dtypes", nargs="+", default=list(DTYPES))
-    parser.add_argument("--repeats", type=int, default=3, help="JAX runs per row (best)")
+    parser.add_argument("--repeats", type=count(1), default=3, help="JAX runs per row (best)")
     parser.add_argument(
-        "--reference-repeats", type=int, default=2, help="NumPy runs per row (best; 0: skip)"
+        "--reference-repeats", type=count(0), default=2, help="NumPy runs per row (best; 0: skip)"
     )
     parser.add_argument("--json", type=Path, metavar="PATH", help="also write the rows as JSON")
 

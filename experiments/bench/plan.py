@@ -101,7 +101,7 @@ FULL = Plan(
 def _devices(values: Sequence[str]) -> tuple[int, ...]:
     out = []
     for v in values:
-        n = (os.cpu_count() or 1) if v == "all" else int(v)
+        n = (os.cpu_count() or 1) if v == "all" else int(v) if v.strip().isdigit() else 0
         if n < 1:
             raise ValueError(f"--devices {v!r}; allowed: integers >= 1 or 'all'")
         if n not in out:

@@ -39,6 +39,7 @@ from pathlib import Path
 
 import flexjax as fj
 
+from .. import options
 from ..common import RESULTS_DIR
 from .analysis import conclusion, findings
 from .plan import COLUMNS, DEG, FULL, QUICK, VARIANTS, Plan, Variant
@@ -50,8 +51,8 @@ from .voltage import ideal_tracking_voltage, rms_by_phase
 
 __all__ = [
     "COLUMNS", "DEG", "DOCS_PATH", "FIGURES", "FULL", "QUICK", "VARIANTS", "Plan", "Runner",
-    "Variant", "add_arguments", "conclusion", "crossings", "figure_path", "findings",
-    "format_markdown", "grid_bracket", "ideal_tracking_voltage", "match_gamma_c",
+    "Variant", "add_arguments", "check_outputs", "conclusion", "crossings", "figure_path",
+    "findings", "format_markdown", "grid_bracket", "ideal_tracking_voltage", "match_gamma_c",
     "rms_by_phase", "run", "run_fidelity", "scenario", "write_figures", "write_outputs",
 ]  # fmt: skip
 
@@ -96,9 +97,20 @@ def _docs(args: argparse.Namespace) -> Path | str | None:
     return None if args.docs.lower() == "none" else args.docs
 
 
+def check_outputs(out_dir: str | Path, docs: str | Path | None, *, figures: bool) -> None:
+    """``ValueError`` naming ``--out-dir`` or ``--docs`` unless every file the study writes
+    (:func:`write_outputs`) can be written."""
+    names = ["fidelity.json", "fidelity.md"]
+    names += [figure_path(out_dir, name).name for name in FIGURES] if figures else []
+    options.check_folder(out_dir, names, what="--out-dir")
+    options.check_outputs({"--docs": docs})
+
+
 def run(args: argparse.Namespace) -> None:
-    """``flexjax fidelity``: run the study, print the findings, write the files."""
+    """``flexjax fidelity``: check the options and paths, run the study, print the findings,
+    write the files."""
     plan, docs = _plan(args), _docs(args)
+    check_outputs(args.out_dir, docs, figures=not args.no_figures)
     print(f"fidelity study ({'quick' if plan.quick else 'full'}): "
           f"{', '.join(fj.get_surface(s).label for s in plan.surfaces)}", flush=True)  # fmt: skip
     data = run_fidelity(plan, log=lambda text: print(text, flush=True))

@@ -1,0 +1,228 @@
+"""The command line's expected failures (issue 14, points 1-5): bad output paths, corrupt and
+foreign checkpoints, counts out of range. Each exits with code 2 and one stderr line naming
+the path or option, without a traceback, BEFORE any simulation: the simulation entry points
+are replaced by a function that fails the test, and no output file may appear."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import flexjax as fj
+import tuning as tu
+from experiments import cli
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture
+def no_simulation(monkeypatch):
+    """Every way a command could start simulating fails the test."""
+
+    def simulated(*args, **kwargs):
+        raise AssertionError("a simulation started before the error")
+
+    for name in ("simulate", "simulate_batch", "simulate_vmap", "compile_batch"):
+        monkeypatch.setattr(fj, name, simulated)
+    for name in ("optimize", "search"):
+        monkeypatch.setattr(tu, name, simulated)
+
+
+@pytest.fixture
+def work(tmp_path, monkeypatch):
+    """A working folder with a folder ``d``, a file ``f`` and nothing else."""
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "d").mkdir()
+    (tmp_path / "f").write_text("")
+    return tmp_path
+
+
+def error_line(argv, capsys) -> str:
+    """The single stderr line of a command that must exit with code 2."""
+    capsys.readouterr()
+    assert cli.main(argv) == 2
+    err = capsys.readouterr().err
+    assert "Traceback" not in err, err
+    assert len(err.strip().splitlines()) == 1, err
+    return err.strip()
+
+
+def files_in(folder: Path) -> set[str]:
+    return {str(p.relative_to(folder)) for p in folder.rglob("*")}
+
+
+# Point 1: output paths that cannot be written.
+PATHS = [
+    (["simulate", "--horizon", "1", "--json", "d"], "--json d", "folder"),
+    (["simulate", "--horizon", "1", "--json", "f/x.json"], "--json f/x.json", "f is not a folder"),
+    (["simulate", "--plot", "d"], "--plot d", "folder"),
+    (["table3", "--json", "d"], "--json d", "folder"),
+    (["fig7", "--out", "d"], "--out d", "folder"),
+    (["fig8", "--out", "f/fig8.png"], "--out f/fig8.png", "f is not a folder"),
+    (["fig9", "--json", "d"], "--json d", "folder"),
+    (["fig10", "--out", "x.png", "--json", "f/x.json"], "--json f/x.json", "not a folder"),
+    (["fig11", "--out", "d"], "--out d", "folder"),
+    (["fig12", "--out", "f/a/b.png"], "--out f/a/b.png", "f is not a folder"),
+    (["tune", "--iters", "2", "--out-dir", "f"], "--out-dir f", "not a folder"),
+    (["tune", "--out-dir", "d", "--json", "d"], "--json d", "folder"),
+    (["robustness", "--n", "4", "--horizon", "1", "--checkpoint", "."], "--checkpoint .", "folder"),
+    (["robustness", "--n", "4", "--out", "d"], "--out d", "folder"),
+    (["robustness", "--n", "4", "--out", "f/r.json"], "--out f/r.json", "f is not a folder"),
+    (["fidelity", "--quick", "--out-dir", "f", "--docs", "none"], "--out-dir f", "not a folder"),
+    (["fidelity", "--quick", "--out-dir", "x", "--docs", "d"], "--docs d", "folder"),
+    (["bench", "--quick", "--json", "d"], "--json d", "folder"),
+    (["bench", "batch", "--json", "d"], "--json d", "folder"),
+    (["bench", "core", "--json", "f/x.json"], "--json f/x.json", "not a folder"),
+]
+
+
+@pytest.mark.parametrize("argv, named, why", PATHS, ids=[" ".join(a) for a, _, _ in PATHS])
+def test_unwritable_output_path(argv, named, why, work, no_simulation, capsys):
+    err = error_line(argv, capsys)
+    assert named in err and why in err and "allowed" in err, err
+    assert files_in(work) == {"d", "f"}  # nothing written, no folder created
+
+
+def test_folder_an_output_would_go_into_is_inside_a_file(work, no_simulation, capsys):
+    # tune writes tune.json, PNGs, history files and checkpoints inside --out-dir.
+    (work / "d" / "tune.json").mkdir()
+    err = error_line(["tune", "--out-dir", "d"], capsys)
+    assert "--out-dir (tune.json) d/tune.json" in err and "folder" in err, err
+
+
+@pytest.mark.skipif(os.geteuid() == 0, reason="root may write into any folder")
+def test_read_only_folder(work, no_simulation, capsys):
+    (work / "ro").mkdir(mode=0o555)
+    err = error_line(["simulate", "--json", "ro/x.json"], capsys)
+    assert "--json ro/x.json" in err and "not writable" in err, err
+
+
+def test_os_error_while_writing_is_one_line(work, monkeypatch, capsys):
+    """A failure only the write itself can see (disk full, permissions changed meanwhile)."""
+
+    def full(path, data):
+        raise OSError(28, "No space left on device", str(path))
+
+    monkeypatch.setattr(fj, "write_json_atomic", full)
+    err = error_line(["simulate", "--horizon", "0.05", "--json", "x.json"], capsys)
+    assert err.endswith("error: No space left on device: x.json"), err
+
+
+# Point 2: corrupt checkpoints.
+def test_corrupt_tuning_checkpoint(work, no_simulation, capsys):
+    (work / "t").mkdir()
+    (work / "t" / "checkpoint_tuned.npz").write_bytes(b"PK\003\004x")
+    err = error_line(["tune", "--out-dir", "t", "--resume"], capsys)
+    assert "t/checkpoint_tuned.npz" in err and "--fresh" in err, err
+
+
+def test_corrupt_cmaes_checkpoint_is_refused_before_the_gradient_phase(work, no_simulation, capsys):
+    (work / "t").mkdir()
+    np.save(work / "t" / "checkpoint_cmaes.npz", np.zeros(3))  # an .npy under an .npz name
+    (work / "t" / "checkpoint_cmaes.npz.npy").rename(work / "t" / "checkpoint_cmaes.npz")
+    err = error_line(["tune", "--out-dir", "t", "--resume"], capsys)
+    assert "t/checkpoint_cmaes.npz" in err and "--fresh" in err, err
+
+
+def test_corrupt_sweep_checkpoint(work, capsys):
+    (work / "g.npz").write_text("x\n")
+    argv = ["robustness", "--n", "4", "--horizon", "0.05", "--checkpoint", "g.npz"]
+    err = error_line([*argv, "--no-progress"], capsys)
+    assert "g.npz" in err and "--fresh" in err and "pickle" not in err, err
+    assert files_in(work) == {"d", "f", "g.npz"}
+    # --fresh starts over, replacing the corrupt file by a valid checkpoint.
+    assert cli.main([*argv, "--no-progress", "--fresh", "--out", "r.json"]) == 0
+    assert fj.load_npz(work / "g.npz", what="checkpoint", fix="")
+    assert not list(work.glob(".*.tmp"))
+
+
+def test_fresh_and_resume_exclude_each_other(work, capsys):
+    err = error_line(["tune", "--resume", "--fresh"], capsys)
+    assert "--fresh" in err and "--resume" in err, err
+
+
+# Point 3 (and 5): counts (and rates) out of range, refused when parsed.
+COUNTS = """
+tune --popsize 0
+tune --popsize 1
+tune --n-held-out 0
+tune --n-train 0
+tune --iters 0
+tune --seed -1
+robustness --chunk-size 0
+robustness --chunk-size -3
+robustness --n 0
+robustness --seed -1
+bench --sizes 8 0
+bench --repeats 0
+bench --gradient-size 0
+bench batch --devices 0
+bench core --reference-repeats -1
+tune --lr 0
+tune --rmsv-cap -1
+bench --max-repeat-s 0
+simulate --mu abc
+""".strip().splitlines()
+
+
+@pytest.mark.parametrize("command", COUNTS)
+def test_count_out_of_range(command, work, no_simulation, capsys):
+    argv = command.split()
+    option = [word for word in argv if word.startswith("--")][-1]  # the one out of range
+    err = error_line(argv, capsys)
+    assert f"argument {option}:" in err and "flexjax" in err, err
+    assert files_in(work) == {"d", "f"}
+
+
+def test_tune_options_are_checked_by_the_library_too():
+    from experiments.tune import Options
+
+    with pytest.raises(ValueError, match="--n-held-out 0"):
+        Options(n_held_out=0)
+    with pytest.raises(ValueError, match="--popsize 1"):
+        Options(popsize=1)
+    assert Options(iters=np.int64(3)).iters == 3
+
+
+def test_chunk_size_zero_in_the_library(work, no_simulation):
+    from experiments.robustness import run_robustness
+
+    for bad in (0, -1, 2.5):
+        with pytest.raises(ValueError, match="chunk_size"):
+            run_robustness(4, chunk_size=bad, out=work / "r.json")
+
+
+# Point 4: a checkpoint of another run (other popsize, seed, ...) is never reused.
+def test_foreign_cmaes_checkpoint_is_refused(work, no_simulation, capsys):
+    (work / "t").mkdir()
+    # What the code before fingerprinting wrote: no fingerprint at all.
+    tu.save_checkpoint(work / "t" / "checkpoint_cmaes.npz", {"best_z": np.zeros(6)},
+                       {"best_J": 1.0, "history": [], "n_sims": 0})  # fmt: skip
+    err = error_line(
+        ["tune", "--out-dir", "t", "--resume", "--popsize", "8", "--seed", "3"], capsys
+    )
+    assert "t/checkpoint_cmaes.npz" in err and "another run" in err and "--fresh" in err, err
+
+
+def test_issue_reproductions_in_a_fresh_process(tmp_path):
+    """The console script itself: one line on stderr, exit code 2, within seconds."""
+    (tmp_path / "d").mkdir()
+    (tmp_path / "t").mkdir()
+    (tmp_path / "t" / "checkpoint_tuned.npz").write_bytes(b"PK\003\004x")
+    env = {**os.environ, "XLA_PYTHON_CLIENT_PREALLOCATE": "false", "PYTHONPATH": str(ROOT)}
+    for argv, named in (
+        (["simulate", "--horizon", "1", "--json", "d"], "--json d"),
+        (["tune", "--out-dir", "t", "--resume"], "t/checkpoint_tuned.npz"),
+    ):
+        proc = subprocess.run(
+            [sys.executable, "-m", "experiments", *argv],
+            capture_output=True, text=True, timeout=120, cwd=tmp_path, env=env,
+        )  # fmt: skip
+        assert proc.returncode == 2, proc.stderr
+        assert len(proc.stderr.strip().splitlines()) == 1, proc.stderr
+        assert named in proc.stderr and proc.stdout == "", proc.stderr
