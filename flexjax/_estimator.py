@@ -24,14 +24,20 @@ class Estimate(NamedTuple):
 
 
 def estimate(
-    true_plant: Plant, nominal: Plant, state: PlantState, accel: PlantState, torque=None
+    true_plant: Plant,
+    nominal: Plant,
+    state: PlantState,
+    accel: PlantState,
+    torque=None,
+    zeros=(),
 ) -> Estimate:
     """theta_t hat = theta_l - Gamma_l / K1 (16) and F_e hat of (17).
 
     ``accel`` is the plant right-hand side at the current state and the previous held
     voltage, so the rates of the measured Gamma_l are exact (true K1, K3); everything the
     controller assumes (K1, m, l, c_d, alpha, g) is nominal. ``torque``: the measured
-    Gamma_l (7) at ``state``, when already known.
+    Gamma_l (7) at ``state``, when already known; ``zeros``: parameters known to be zero
+    ("g", "alpha"), whose terms are left out.
     """
     p = true_plant
     deflection = state.theta_l - state.theta_t
@@ -47,12 +53,13 @@ def estimate(
     tip_angle = state.theta_l - torque / q.K1
     tip_rate = state.theta_l_rate - torque_rate / q.K1
     tip_accel = accel.theta_l_rate - torque_accel / q.K1
-    force = (
-        torque
-        - q.m * q.l**2 * tip_accel
-        - link_damping(q) * jnp.cos(q.alpha * (tip_angle - state.theta_l)) * tip_rate
-        - q.m * q.g * q.l * jnp.cos(tip_angle)
-    ) / q.l
+    damping = link_damping(q) * tip_rate
+    if "alpha" not in zeros:
+        damping = link_damping(q) * jnp.cos(q.alpha * (tip_angle - state.theta_l)) * tip_rate
+    balance = torque - q.m * q.l**2 * tip_accel - damping
+    if "g" not in zeros:
+        balance = balance - q.m * q.g * q.l * jnp.cos(tip_angle)
+    force = balance / q.l
     return Estimate(tip_angle, tip_rate, tip_accel, force)
 
 

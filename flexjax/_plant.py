@@ -84,12 +84,14 @@ def plant_rhs(
     *,
     torque=None,
     force=None,
+    zeros=(),
 ):
     """Time derivative of the plant state at held voltage V, eqs. (4), (6) (SPEC reading).
 
     J n^2 theta_l'' = K n V - v n^2 theta_l' - n Gamma_coul - Gamma_l;
     m l^2 theta_t'' = Gamma_l - c_d cos(alpha delta) theta_t' - m g l cos theta_t - F_e l.
-    ``torque`` (Gamma_l, (7)) and ``force`` (F_e, (10)) at ``state``, when already known.
+    ``torque`` (Gamma_l, (7)) and ``force`` (F_e, (10)) at ``state``, when already known;
+    ``zeros``: parameters known to be zero ("g", "alpha"), whose terms are left out.
     """
     deflection = state.theta_l - state.theta_t
     if torque is None:
@@ -101,12 +103,13 @@ def plant_rhs(
     )
     if force is None:
         force = contact_force(plant, env, state.theta_t, state.theta_t_rate, contact_width)
-    tip_accel = (
-        torque
-        - link_damping(plant) * jnp.cos(plant.alpha * deflection) * state.theta_t_rate
-        - plant.m * plant.g * plant.l * jnp.cos(state.theta_t)
-        - force * plant.l
-    ) / (plant.m * plant.l**2)
+    damping = link_damping(plant) * state.theta_t_rate
+    if "alpha" not in zeros:
+        damping = link_damping(plant) * jnp.cos(plant.alpha * deflection) * state.theta_t_rate
+    tip_torque = torque - damping
+    if "g" not in zeros:
+        tip_torque = tip_torque - plant.m * plant.g * plant.l * jnp.cos(state.theta_t)
+    tip_accel = (tip_torque - force * plant.l) / (plant.m * plant.l**2)
     return PlantState(state.theta_l_rate, load_accel, state.theta_t_rate, tip_accel)
 
 
@@ -119,11 +122,14 @@ def rk4_step(
     stick_threshold,
     friction_width=0.0,
     contact_width=0.0,
+    zeros=(),
 ) -> PlantState:
     """One classical RK4 step of length dt with V held over the step."""
 
     def f(x):
-        return plant_rhs(plant, env, x, voltage, stick_threshold, friction_width, contact_width)
+        return plant_rhs(
+            plant, env, x, voltage, stick_threshold, friction_width, contact_width, zeros=zeros
+        )
 
     def add(x, k, h):
         return PlantState(*(xi + h * ki for xi, ki in zip(x, k)))

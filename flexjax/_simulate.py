@@ -25,6 +25,7 @@ from ._sliding import nominal_model
 from ._stages import LoopState, Motion, Run, Sample, advance, control, estimate, guard, record
 from ._surfaces import get_surface
 from ._trajectory import desired_trajectory
+from ._zeros import known_zeros
 
 
 class Series(NamedTuple):
@@ -53,7 +54,7 @@ class Result(NamedTuple):
     series: Series | None
 
 
-def _setup(params: Params, config: Config, n_total: int) -> Run:
+def _setup(params: Params, config: Config, n_total: int, zeros: tuple[str, ...]) -> Run:
     """The surface, its operators (``Config.fractional``) and the constants of one run."""
     dtype = jnp.dtype(config.dtype)
     surface = get_surface(config.surface)
@@ -76,6 +77,7 @@ def _setup(params: Params, config: Config, n_total: int) -> Run:
         op_error=make(surface.error_orders),
         op_rate=make(surface.rate_orders),
         windows=(round(config.t_c / dt), round(config.t_p / dt), round(config.t_steady / dt)),
+        zeros=zeros,
     )
 
 
@@ -145,14 +147,14 @@ def _initial_state(run: Run, dtype) -> LoopState:
     )
 
 
-def _run(params: Params, config: Config, series: bool):
+def _run(params: Params, config: Config, series: bool, zeros: tuple[str, ...] = ()):
     """The scan over blocks of samples (the function ``simulate`` and the batches jit)."""
     dtype = jnp.dtype(config.dtype)
     params = jax.tree.map(lambda x: jnp.asarray(x, dtype), params)
     block = config.block_size
     n_blocks = -(-config.n_samples // block)
     n_total = n_blocks * block  # samples past n_samples are padding, masked out below
-    run = _setup(params, config, n_total)
+    run = _setup(params, config, n_total, zeros)
 
     def run_block(state: LoopState, samples: Sample):
         start = samples.k[0]
@@ -188,7 +190,7 @@ def _run(params: Params, config: Config, series: bool):
     return Result(metrics, outputs)
 
 
-_run_jit = jax.jit(_run, static_argnames=("config", "series"))
+_run_jit = jax.jit(_run, static_argnames=("config", "series", "zeros"))
 
 
 def check_config(config: Config) -> None:
@@ -237,4 +239,4 @@ def simulate(params: Params, config: Config | None = None, *, series: bool = Tru
     check_config(config)
     _check_scalar_params(params)
     check_fits("simulate", config, series_values=len(Series._fields) if series else 0)
-    return _run_jit(params, config, series)
+    return _run_jit(params, config, series, known_zeros(params))

@@ -71,27 +71,21 @@ def control_law(
     observer_gain,
     observer: bool,
     smooth_sat: bool = False,
+    gravity: bool = True,
 ) -> Control:
     """u = u_eq + u_n + u_s, (31)-(35), and the observer (38)-(40) with p = L sigma.
 
     u_eq = -(1/b)[P + Q + a cos theta_l + c theta_l' + z - theta_r'' + (k_s/S_d) sigma];
     ``terms`` (sigma, P, Q) come from the surface, ``angle``/``rate`` are theta_l and its
-    rate, ``z`` = -F_m l / M, ``observer_gain`` the L of this contact mode.
+    rate, ``z`` = -F_m l / M, ``observer_gain`` the L of this contact mode; ``gravity=False``
+    leaves out a cos theta_l (the nominal g, hence a, is known to be zero).
     """
     g, sigma = gains, terms.sigma
     b_sd = model.b * g.S_d
-    u_eq = (
-        -(
-            terms.rate_term
-            + terms.integral_term
-            + model.a * jnp.cos(angle)
-            + model.c * rate
-            + z
-            - ref_accel
-            + g.k_s / g.S_d * sigma
-        )
-        / model.b
-    )
+    known = terms.rate_term + terms.integral_term
+    if gravity:
+        known = known + model.a * jnp.cos(angle)
+    u_eq = -(known + model.c * rate + z - ref_accel + g.k_s / g.S_d * sigma) / model.b
     u_s = -g.k_st * saturation(sigma, g.phi, smooth_sat) / b_sd
     if observer:
         delta_hat = observer_state + observer_gain * sigma

@@ -43,6 +43,7 @@ class Run(NamedTuple):
     op_error: FractionalOperator | None  # orders of e (None: the surface needs none)
     op_rate: FractionalOperator | None  # orders of e'
     windows: tuple[int, int, int]  # last sample of e_p, first of e_f, first of the steady F_e
+    zeros: tuple[str, ...] = ()  # parameters known to be zero ("g", "alpha"): terms left out
 
 
 class Sample(NamedTuple):
@@ -115,8 +116,9 @@ def estimate(*, run: Run, plant: PlantState, voltage) -> Sensing:
         cfg.contact_width,
         torque=torque,
         force=force,
+        zeros=run.zeros,
     )
-    est = block_ii(p.plant, p.nominal, plant, accel, torque)
+    est = block_ii(p.plant, p.nominal, plant, accel, torque, zeros=run.zeros)
     contact = contact_gate(est.force, p.impedance.threshold, cfg.detection_width)
     return Sensing(
         torque=torque, force=force, estimate=est, contact=contact, force_m=contact * est.force
@@ -176,6 +178,7 @@ def control(*, run: Run, sample: Sample, state: LoopState, sensing: Sensing) -> 
         observer_gain=gains.L_free + contact * (gains.L_contact - gains.L_free),
         observer=cfg.observer,
         smooth_sat=cfg.smooth_sat,
+        gravity="g" not in run.zeros,
     )
     return Command(
         reference=ref,
@@ -204,6 +207,7 @@ def advance(*, run: Run, motion: Motion, command: Command) -> Motion:
         cfg.stick_threshold,
         cfg.friction_width,
         cfg.contact_width,
+        zeros=run.zeros,
     )
     return Motion(
         plant=plant,
