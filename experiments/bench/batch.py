@@ -15,7 +15,11 @@ only: the history is the GL history, not a stored series), the scenarios drawn a
   (JAX import, compile and run), RSS delta is the peak minus the high-water mark just
   before lowering; on an accelerator also the device's ``peak_bytes_in_use``;
 * NumPy: ONE run of the float64 reference loop (``experiments/reference.py``, same surface)
-  timed once and multiplied by the batch size (the reference has no batch axis).
+  timed once and multiplied by the batch size (the reference has no batch axis);
+* Numba: the compiled scalar peer (``experiments/bench/numba_loop.py``, exact GL, float64)
+  on the same scenarios, one per core (``prange``), best of 2 after a warm-up call; where the
+  whole batch would take more than ~10 s it runs on a part and is scaled to the batch
+  (``peer_scenarios``); x Numba = its time / run. Skipped without ``numba`` or for float32.
 
 ``--dtype``, ``--history``, ``--fractional``, ``--horizon`` and ``--devices`` change the
 configuration of every row; ``--devices N`` (N > 1) runs each row in a process with N XLA
@@ -121,6 +125,7 @@ def bench_row(row: Row, repeats: int, max_repeat_s: float) -> dict:
         fj.simulate_batch(host, config, chunk_size=size, devices=local[:devices])
         api_s = time.perf_counter() - t0
     peak = maxrss_mib()
+    peer = peer_time(batch.params, config, size) if row.dtype == "float64" else {}
     return {
         "surface": row.surface,
         "batch": size,
@@ -144,7 +149,45 @@ def bench_row(row: Row, repeats: int, max_repeat_s: float) -> dict:
         "rmse_mean": float(np.mean(np.asarray(out.metrics.rmse)[:size])),
         "step": step_body_stats(program.compiled.as_text()),
         "device_list": [str(d) for d in local[:devices]],
+        **peer,
+        **({"peer_speedup": peer["peer_batch_s"] / best} if peer else {}),
     }
+
+
+PEER_BUDGET_S = 10.0  # the peer runs on a part of a batch that would take longer
+
+
+def peer_time(params: fj.Params, config: fj.Config, size: int) -> dict:
+    """The compiled scalar peer on the row's scenarios: its time for the whole batch (one
+    scenario per core), the scenarios it ran, its cores; {} without numba."""
+    try:
+        from . import numba_loop
+    except ImportError:  # pragma: no cover - numba is in the bench and test extras
+        return {}
+    try:
+        import numba
+    except ImportError:  # pragma: no cover
+        return {}
+    vectors = numba_loop.pack_batch(params, size)
+    kwargs = dict(
+        observer=config.observer,
+        n_steps=config.n_steps,
+        dt=config.dt,
+        history_length=config.history_length,
+        windows=(config.t_c, config.t_p, config.t_steady),
+    )
+    numba_loop.simulate_metrics(vectors[:1], config.surface, **kwargs)  # compile, warm up
+    t_one, _, _ = best_of(
+        lambda: numba_loop.simulate_metrics(vectors[:1], config.surface, parallel=False, **kwargs),
+        1,
+    )
+    cores = numba.get_num_threads()
+    n = size if t_one * size / cores <= PEER_BUDGET_S else max(cores, int(PEER_BUDGET_S / t_one))
+    n = min(n, size)
+    best, _, _ = best_of(
+        lambda: numba_loop.simulate_metrics(vectors[:n], config.surface, **kwargs), 2
+    )
+    return {"peer_batch_s": best * size / n, "peer_scenarios": n, "peer_cores": cores}
 
 
 def child_row(row: Row, repeats: int, max_repeat_s: float) -> dict:
@@ -238,7 +281,8 @@ def _view(row: dict) -> dict:
 TABLE = Table(
     columns(
         "surface batch trace_s* compile_s* run_s* runs* sims_per_s steps_per_s* "
-        "peak_rss_MiB* rss_delta_MiB* device_peak_MiB api_s numpy_batch_s speedup*"
+        "peak_rss_MiB* rss_delta_MiB* device_peak_MiB api_s numpy_batch_s speedup* "
+        "peer_batch_s peer_speedup"
     ),
     _view,
 )

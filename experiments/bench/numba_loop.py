@@ -40,6 +40,16 @@ def pack(params: dict) -> np.ndarray:
 INDEX = {f"{group}.{name}": i for i, (group, name) in enumerate(FIELDS)}
 
 
+def pack_batch(params, size: int) -> np.ndarray:
+    """The ``(size, len(FIELDS))`` vectors of a ``flexjax.Params`` batch (scalar leaves are
+    shared by every scenario)."""
+    columns = []
+    for group, name in FIELDS:
+        leaf = np.asarray(getattr(getattr(params, group), name), dtype=np.float64)
+        columns.append(np.broadcast_to(leaf, (size,)))
+    return np.stack(columns, axis=1)
+
+
 def _build():
     import numba
 

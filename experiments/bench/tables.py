@@ -95,6 +95,8 @@ COLUMNS = {
     "api_s": ("api [s]", ">7", "{:.3f}"),
     "numpy_batch_s": ("NumPy [s]", ">9", "{:.1f}"),
     "speedup*": ("x NumPy", ">7", "{:.1f}"),
+    "peer_batch_s": ("Numba [s]", ">9", "{:.3f}"),
+    "peer_speedup": ("x Numba", ">7", "{:.2f}"),
     "dtype*": ("dtype", "<8", "{}"),
     "sims": ("sims/s", ">7", "{:.1f}"),
     "numpy_s*": ("NumPy [s]", ">9", "{:.3f}"),
