@@ -9,7 +9,8 @@ one line on stderr and exit code 2: a usage error (argparse's message, naming th
 ``ValueError`` (flexjax and the commands name the field, option or path, the value and what
 is allowed; commands check their paths and options before any computation) and an
 ``OSError`` (with its path). A traceback means a bug. To add a command, write its module and
-register it here.
+register it here. ``args.argv`` is the command line, for commands that start copies of
+themselves (``--local-processes``); the error of a failed copy is that one line, once.
 """
 
 from __future__ import annotations
@@ -97,10 +98,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         args = parser.parse_args(argv)
     except SystemExit as exc:  # argparse has printed its message (or --help)
         return exc.code if isinstance(exc.code, int) else 0
+    args.argv = argv
+    prefix = f"{PROG} {args.command}: error: "
     try:
         code = load(args.command).run(args)
     except (ValueError, OSError) as exc:
-        print(f"{PROG} {args.command}: error: {error_line(exc)}", file=sys.stderr)
+        print(prefix + error_line(exc).replace(prefix, ""), file=sys.stderr)
         return 2
     return 0 if code is None else int(code)
 

@@ -62,8 +62,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )  # fmt: skip
 
 
-def run(args: argparse.Namespace) -> None:
-    figures.print_report(run_fig11(spread=args.spread, **figures.figure_options(args)))
+def run(args: argparse.Namespace) -> int | None:
+    return figures.run_figure(args, run_fig11, spread=args.spread)
 
 
 def level_values(params: fj.Params, name: str, spread: float, levels: Sequence[float]):

@@ -40,8 +40,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     figures.add_figure_options(parser, "fig12", observer=False)
 
 
-def run(args: argparse.Namespace) -> None:
-    figures.print_report(run_fig12(**figures.figure_options(args)))
+def run(args: argparse.Namespace) -> int | None:
+    return figures.run_figure(args, run_fig12)
 
 
 def controller_name(surface: str, observer: bool, tex: bool = False) -> str:

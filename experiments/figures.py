@@ -28,8 +28,8 @@ SURFACE_NOTE = ", as the paper from section 6.2 on"
 def add_figure_options(
     parser: argparse.ArgumentParser, command: str, *, observer: bool = True
 ) -> None:
-    """--out, --json, --surface, --horizon and the run options (--no-observer only with
-    ``observer``) of a robustness figure."""
+    """--out, --json, --surface, --horizon, the run options (--no-observer only with
+    ``observer``) and the processes' options of a robustness figure."""
     default = RESULTS_DIR / f"{command}.png"
     parser.add_argument(
         "--out", type=Path, default=default, metavar="PATH",
@@ -42,6 +42,7 @@ def add_figure_options(
     options.add_surface(parser, note=SURFACE_NOTE)
     options.add_horizon(parser)
     options.add_run_options(parser, observer=observer)
+    options.add_processes(parser)
 
 
 def figure_options(args: argparse.Namespace) -> dict:
@@ -64,6 +65,21 @@ def figure_options(args: argparse.Namespace) -> dict:
 def print_report(data: Mapping) -> None:
     """What a figure command prints: title, table, files written, verdicts."""
     print(sw.format_report(data))
+
+
+def run_figure(args: argparse.Namespace, make: Callable[..., dict], **arguments) -> int | None:
+    """A figure command: check its options and files, start or join its processes
+    (--local-processes, --coordinator), then ``make(**arguments, **figure options)`` and
+    (process 0) print the report."""
+    kwargs = figure_options(args)
+    options.make_config(args.surface, horizon=args.horizon, **options.run_options(args))
+    launched = options.join_processes(args)
+    if launched is not None:
+        return launched
+    data = make(**arguments, **kwargs)
+    if fj.is_main_process():
+        print_report(data)
+    return None
 
 
 # ---------------------------------------------------------------------------------------
@@ -105,9 +121,9 @@ class SweepFigure:
             f"{' '.join(f'{v:g}' for v in self.values)})",
         )  # fmt: skip
 
-    def run(self, args: argparse.Namespace) -> None:
+    def run(self, args: argparse.Namespace) -> int | None:
         """The figure's command: simulate, write, print the report."""
-        print_report(run_sweep_figure(self, args.values, **figure_options(args)))
+        return run_figure(args, run_sweep_figure, spec=self, values=args.values)
 
 
 def run_sweep_figure(
@@ -207,21 +223,23 @@ def finish_figure(
     """Plot and save the PNG (+ its data as NPZ) and the JSON; return the JSON data.
 
     The JSON holds ``figure``, ``title``, ``run``, ``extra``'s keys, ``scenarios`` (one row
-    per scenario), ``claims`` (``{"claim", "holds", "measured"}``) and ``files``.
+    per scenario), ``claims`` (``{"claim", "holds", "measured"}``) and ``files``. With
+    several processes only process 0 writes.
     """
     params = sweep.params
-    fig, _ = plot_grid(
-        curves,
-        panels,
-        F_d=float(params.impedance.F_d),
-        theta_c_deg=float(params.environment.theta_c) * RAD2DEG,
-        v_sat=float(params.plant.v_sat),
-        title=title,
-        **plot_options,
-    )
-    png = save_figure(fig, out)
-    npz = save_curves(curves, panels, Path(out).with_suffix(".npz"))
-    path = json_path_for(out, json_path)
+    png, npz, path = Path(out), Path(out).with_suffix(".npz"), json_path_for(out, json_path)
+    if fj.is_main_process():
+        fig, _ = plot_grid(
+            curves,
+            panels,
+            F_d=float(params.impedance.F_d),
+            theta_c_deg=float(params.environment.theta_c) * RAD2DEG,
+            v_sat=float(params.plant.v_sat),
+            title=title,
+            **plot_options,
+        )
+        png = save_figure(fig, out)
+        npz = save_curves(curves, panels, npz)
     data = {
         "figure": figure,
         "title": title,
@@ -231,5 +249,6 @@ def finish_figure(
         "claims": claims,
         "files": [str(png), str(npz), str(path)],
     }
-    fj.write_json_atomic(path, data)
+    if fj.is_main_process():
+        fj.write_json_atomic(path, data)
     return data

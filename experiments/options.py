@@ -1,13 +1,14 @@
 """Command-line options shared by the experiments, the checks of their counts and output
-paths (before any computation), and the one place that turns them into a
-:class:`flexjax.Config`."""
+paths (before any computation), the processes of a run (``jax.distributed``), and the one
+place that turns them into a :class:`flexjax.Config`."""
 
 from __future__ import annotations
 
 import argparse
 import math
 import os
-from collections.abc import Callable, Iterable, Mapping
+import sys
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from pathlib import Path
 
 import flexjax as fj
@@ -54,6 +55,101 @@ def check_folder(directory: str | os.PathLike, names: Iterable[str], *, what: st
     fj.check_output_dir(directory, what=what)
     for name in names:
         fj.check_output_file(Path(directory) / name, what=f"{what} ({name})")
+
+
+def coordinator(text: str) -> str:
+    """An argparse type: ``HOST:PORT`` (:func:`flexjax.check_coordinator`)."""
+    try:
+        fj.check_coordinator(text, what="")
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc).strip()) from None
+    return text
+
+
+def add_processes(parser: argparse.ArgumentParser) -> None:
+    """--coordinator, --num-processes, --process-id (a cluster) and --local-processes."""
+    group = parser.add_argument_group(
+        "processes (jax.distributed: one run over several processes; docs/distributed.md)"
+    )
+    group.add_argument(
+        "--coordinator", type=coordinator, default=None, metavar="HOST:PORT",
+        help="address of process 0, the same for every process of the run",
+    )  # fmt: skip
+    group.add_argument(
+        "--num-processes", type=count(1), default=None, metavar="N",
+        help="number of processes of the run (with --coordinator)",
+    )  # fmt: skip
+    group.add_argument(
+        "--process-id", type=count(0), default=None, metavar="I",
+        help="this process, 0 to N-1 (with --coordinator); process 0 writes the outputs",
+    )  # fmt: skip
+    group.add_argument(
+        "--local-processes", type=count(1), default=None, metavar="N",
+        help="start N processes of this command on this machine (coordinator on 127.0.0.1, "
+        "a free port) and wait for them",
+    )  # fmt: skip
+
+
+CLUSTER = ("--coordinator", "--num-processes", "--process-id")
+
+
+def check_processes(args: argparse.Namespace) -> None:
+    """``ValueError`` naming the option unless the options of :func:`add_processes` fit
+    together: the three of a cluster run all or none, a process id below their number,
+    --local-processes alone."""
+    given = [o for o in CLUSTER if getattr(args, o[2:].replace("-", "_")) is not None]
+    if args.local_processes is not None and given:
+        raise ValueError(
+            f"--local-processes with {given[0]}; allowed: --local-processes alone (it "
+            "chooses the coordinator and the process ids), or " + ", ".join(CLUSTER)
+        )
+    if given and len(given) < len(CLUSTER):
+        missing = [o for o in CLUSTER if o not in given]
+        raise ValueError(f"{given[0]} without {missing[0]}; allowed: {', '.join(CLUSTER)} together")
+    if given and args.process_id >= args.num_processes:
+        raise ValueError(
+            f"--process-id {args.process_id}; allowed: 0-{args.num_processes - 1} "
+            f"(--num-processes {args.num_processes})"
+        )
+
+
+def without_option(argv: Sequence[str], option: str) -> list[str]:
+    """``argv`` less ``option VALUE`` and ``option=VALUE``."""
+    kept, skip = [], False
+    for token in argv:
+        if skip or token == option or token.startswith(option + "="):
+            skip = token == option
+            continue
+        kept.append(token)
+    return kept
+
+
+def join_processes(args: argparse.Namespace) -> int | None:
+    """Start or join the processes of the run, once its options are checked.
+
+    ``--local-processes N`` (N > 1): run N copies of this command line (``args.argv``,
+    which the command line sets) as processes 0 ... N-1 of one run on this machine, wait for
+    them and return 0 (``ChildProcessError`` naming the process that failed). With
+    ``--coordinator``: join the run (:func:`flexjax.start_processes`) and return None, as
+    for a run of one process: the command goes on.
+    """
+    check_processes(args)
+    if args.local_processes is not None and args.local_processes > 1:
+        argv = without_option(args.argv, "--local-processes")
+        address, n = fj.local_coordinator(), args.local_processes
+        fj.run_local_processes(
+            [
+                [sys.executable, "-m", "experiments", *argv, "--coordinator", address,
+                 "--num-processes", str(n), "--process-id", str(i)]
+                for i in range(n)
+            ]
+        )  # fmt: skip
+        return 0
+    if args.coordinator is not None:
+        fj.start_processes(
+            args.coordinator, num_processes=args.num_processes, process_id=args.process_id
+        )
+    return None
 
 
 def history(text: str) -> int | None:

@@ -19,6 +19,11 @@ is named after a fingerprint of the scenarios, the Config and flexjax's source, 
 changed run never reuses another's chunks, and it is removed once the report is written.
 A corrupt checkpoint, or one of another run at an explicit ``--checkpoint`` path, is an
 error naming it; ``--fresh`` starts over. Every output path is checked before sampling.
+
+Several processes (``--local-processes N``, or ``--coordinator HOST:PORT --num-processes N
+--process-id I`` on a cluster; docs/distributed.md) share the chunks of one run and give the
+same numbers, bit for bit, as one process; each keeps its own checkpoint, process 0 prints
+and writes the report.
 """
 
 from __future__ import annotations
@@ -115,9 +120,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     options.add_horizon(parser)
     parser.add_argument("--no-progress", action="store_true", help="no progress line")
     options.add_run_options(parser)
+    options.add_processes(parser)
 
 
-def run(args: argparse.Namespace) -> None:
+def run(args: argparse.Namespace) -> int | None:
     ranges = default_ranges(
         k_e=args.k_e, v_e=args.v_e, m_rel=args.m_rel, v_rel=args.v_rel,
         gamma_c_rel=args.gamma_c_rel,
@@ -128,13 +134,19 @@ def run(args: argparse.Namespace) -> None:
     options.check_outputs({"--out" if f == args.out else f"--out (its {f.name})": f for f in files})
     if checkpoint not in (None, "auto"):
         fj.check_checkpoint(checkpoint, what="--checkpoint")
+    options.make_config(args.surface, horizon=args.horizon, **options.run_options(args))
+    launched = options.join_processes(args)  # the options are checked: start the processes
+    if launched is not None:
+        return launched
     data = run_robustness(
         args.n, seed=args.seed, surface=args.surface, ranges=ranges,
         chunk_size=args.chunk_size, checkpoint=checkpoint, fresh=args.fresh,
         progress=not args.no_progress, out=args.out, horizon=args.horizon,
         **options.run_options(args),
     )  # fmt: skip
-    print(format_summary(data))
+    if fj.is_main_process():
+        print(format_summary(data))
+    return None
 
 
 def extra_range(spec: Sequence[str]) -> tuple[str, tuple]:
@@ -215,6 +227,9 @@ def run_robustness(
         out: the JSON path; the CSV and the PNGs are written beside it (:func:`report_files`;
             checked before sampling).
         run_options: ``observer``, ``history_length``, ``horizon`` (as ``flexjax.Config``).
+
+    With several processes (``jax.distributed``) every process calls this with the same
+    arguments and gets the data; only process 0 writes the files.
     """
     out = Path(out)
     for path in report_files(out, plots=plots):
@@ -256,10 +271,14 @@ def run_robustness(
         "summary": summary,
         "scenarios": rows,
     }
-    files = write_report(data, out, plots=plots)
+    if fj.is_main_process():
+        files = write_report(data, out, plots=plots)
+    else:
+        files = report_files(out, plots=plots)
     data["files"] = [str(f) for f in files]
     if auto and checkpoint is not None:
-        Path(checkpoint).unlink(missing_ok=True)
+        fj.sync_processes("robustness: report written")  # then no chunk is needed again
+        fj.process_checkpoint(checkpoint).unlink(missing_ok=True)
     return data
 
 

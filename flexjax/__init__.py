@@ -8,6 +8,12 @@ from ._batch import simulate_batch as simulate_batch
 from ._batch import simulate_vmap as simulate_vmap
 from ._config import Config as Config
 from ._devices import use_host_devices as use_host_devices
+from ._distributed import check_coordinator as check_coordinator
+from ._distributed import gather_rows as gather_rows
+from ._distributed import is_main_process as is_main_process
+from ._distributed import process_checkpoint as process_checkpoint
+from ._distributed import start_processes as start_processes
+from ._distributed import sync_processes as sync_processes
 from ._files import atomic_path as atomic_path
 from ._files import json_ready as json_ready
 from ._files import save_npz_atomic as save_npz_atomic
@@ -22,6 +28,8 @@ from ._io import config_to_dict as config_to_dict
 from ._io import load_json as load_json
 from ._io import params_from_dict as params_from_dict
 from ._io import params_to_dict as params_to_dict
+from ._launch import local_coordinator as local_coordinator
+from ._launch import run_local_processes as run_local_processes
 from ._metrics import DIVERGED as DIVERGED
 from ._metrics import OK as OK
 from ._metrics import SATURATED as SATURATED

@@ -13,6 +13,7 @@ import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from ._config import Config, is_integer
+from ._distributed import check_same_everywhere, gather_rows, process_checkpoint
 from ._files import save_npz_atomic
 from ._fingerprint import fingerprint
 from ._memory import check_fits
@@ -21,6 +22,7 @@ from ._paths import check_checkpoint, load_npz
 from ._progress import Progress
 from ._scenarios import Batch
 from ._simulate import Result, Series, _run, check_config
+from ._zeros import known_zeros
 
 
 def batch_axes(params: Params):
@@ -64,9 +66,9 @@ def batch_axes(params: Params):
 
 
 @functools.lru_cache(maxsize=64)
-def _compiled(axes_key, treedef, config: Config, series: bool):
+def _compiled(axes_key, treedef, config: Config, series: bool, zeros: tuple[str, ...] = ()):
     axes = jax.tree_util.tree_unflatten(treedef, list(axes_key))
-    return jax.jit(jax.vmap(lambda p: _run(p, config, series), in_axes=(axes,)))
+    return jax.jit(jax.vmap(lambda p: _run(p, config, series, zeros), in_axes=(axes,)))
 
 
 def _take(params: Params, axes_key, index: np.ndarray) -> Params:
@@ -89,9 +91,10 @@ def _shard(params: Params, axes_key, devices):
     return jax.tree_util.tree_unflatten(treedef, placed)
 
 
-def _fingerprint(params: Params, config: Config, series: bool, chunk_size: int) -> str:
-    """What a checkpoint's chunks depend on: every parameter value, the config, the layout."""
-    return fingerprint("simulate_batch", params, config, series, chunk_size)
+def _fingerprint(params: Params, config: Config, series: bool, chunk_size: int, *layout) -> str:
+    """What a checkpoint's chunks depend on: every parameter value, the config, the layout
+    (with several processes: this process's index, the process and local device counts)."""
+    return fingerprint("simulate_batch", params, config, series, chunk_size, *layout)
 
 
 def _save_chunks(path, chunks, fingerprint):
@@ -189,7 +192,7 @@ def simulate_batch(
         chunk_size: scenarios per compiled call (default: all, at most 1024; 256 with
             series). Every chunk has the same shape, so there is one compile.
         devices: devices to shard the batch axis over (default: all local devices).
-        progress: print a progress line per chunk.
+        progress: print a progress line per chunk (with several processes: process 0's).
         checkpoint: NPZ path; finished chunks are saved there atomically after each chunk and
             reloaded on a rerun of the same batch (same values, config, series and chunking:
             a fingerprint is stored with them), so an interrupted sweep loses nothing. The
@@ -197,6 +200,15 @@ def simulate_batch(
             another batch or config, raises ``ValueError`` naming the file.
         fresh: do not read an existing checkpoint: start over (the first finished chunk
             replaces it).
+
+    With ``jax.distributed`` started (:func:`start_processes`, ``jax.process_count() > 1``),
+    every process calls this with the same arguments: process ``i`` of ``n`` runs chunks
+    ``i * m ... (i + 1) * m - 1`` (``m = ceil(chunks / n)``; past the last chunk, copies of
+    the last scenario) on its local devices, each chunk exactly as a one-process run with
+    as many local devices runs it, so every scenario's numbers are the same bit for bit.
+    Each process checkpoints its own chunks (:func:`process_checkpoint`), and every process
+    returns all the rows, in scenario order. A process given another batch, config or
+    chunking than process 0 makes every process raise ``ValueError``.
 
     Returns:
         ``Result`` with a leading batch axis on every leaf (NumPy arrays); the per-scenario
@@ -214,29 +226,43 @@ def simulate_batch(
     chunk_size = -(-chunk_size // len(devices)) * len(devices)  # a multiple of the devices
     if not isinstance(fresh, bool):
         raise ValueError(f"fresh = {fresh!r}; allowed: True or False")
-    if checkpoint is not None:
-        checkpoint = str(check_checkpoint(checkpoint, what="checkpoint"))
+    processes, rank = jax.process_count(), jax.process_index()
+    if any(d.process_index != rank for d in devices):
+        raise ValueError(
+            f"devices = {devices!r} include devices of other processes; allowed: devices of "
+            "this process (jax.local_devices()): every process runs its own chunks"
+        )
     n_chunks = -(-size // chunk_size)
+    own = -(-n_chunks // processes)  # the chunks of each process
+    first = rank * own
+    layout = () if processes == 1 else (rank, processes, len(devices))
+    if processes > 1:
+        batch_digest = _fingerprint(params, config, series, chunk_size, processes)
+        check_same_everywhere(batch_digest, what="batch, config or chunking")
+    if checkpoint is not None:
+        checkpoint = str(check_checkpoint(process_checkpoint(checkpoint), what="checkpoint"))
     itemsize = np.dtype(config.dtype).itemsize
     host_values = _series_values(series) * config.n_samples  # chunks, then concatenated: 2x
-    host_bytes = 2 * n_chunks * chunk_size * host_values * itemsize
+    host_bytes = 2 * own * processes * chunk_size * host_values * itemsize
     _check_chunks_fit("simulate_batch", config, series, axes, chunk_size, devices, host_bytes)
     treedef = jax.tree_util.tree_structure(params)
 
     def compiled():
-        return _compiled(axes_key, treedef, config, series)
+        return _compiled(axes_key, treedef, config, series, known_zeros(params))
 
     def template():  # the shapes of one chunk's result, traced only to check a checkpoint
         return jax.eval_shape(compiled(), _take(params, axes_key, np.zeros(chunk_size, int)))
 
     chunks = []
-    digest = _fingerprint(params, config, series, chunk_size) if checkpoint else ""
+    digest = _fingerprint(params, config, series, chunk_size, *layout) if checkpoint else ""
     if checkpoint and not fresh and os.path.exists(checkpoint):
-        chunks = _load_chunks(checkpoint, digest, template)[:n_chunks]
+        chunks = _load_chunks(checkpoint, digest, template)[:own]
     fn = compiled()
-    with Progress(n_chunks, "simulate_batch", enabled=progress) as bar:
+    label = "simulate_batch" + (f" (process {rank} of {processes})" if processes > 1 else "")
+    start, end = first * chunk_size, min((first + own) * chunk_size, size)
+    with Progress(own, label, enabled=progress and rank == 0) as bar:
         bar.update(len(chunks), "(from checkpoint)" if chunks else "")
-        for c in range(len(chunks), n_chunks):
+        for c in range(first + len(chunks), first + own):
             index = np.arange(c * chunk_size, (c + 1) * chunk_size)
             index = np.minimum(index, size - 1)  # pad the last chunk by repeating a scenario
             part = _shard(_take(params, axes_key, index), axes_key, devices)
@@ -244,8 +270,10 @@ def simulate_batch(
             chunks.append(out)
             if checkpoint:
                 _save_chunks(checkpoint, chunks, digest)
-            bar.update(1, f"{min((c + 1) * chunk_size, size)}/{size} scenarios")
-    result = jax.tree.map(lambda *xs: np.concatenate(xs, axis=0)[:size], *chunks)
+            done = min((c + 1) * chunk_size, size) - start
+            bar.update(1, f"{done}/{end - start} scenarios")
+    rows = jax.tree.map(lambda *xs: np.concatenate(xs, axis=0), *chunks)
+    result = jax.tree.map(lambda x: x[:size], gather_rows(rows))
     return result
 
 
@@ -268,7 +296,7 @@ def simulate_vmap(params: Params, config: Config | None = None, *, series: bool 
         hints=("fewer scenarios per call (simulate_batch runs them in chunks)",),
     )
     treedef = jax.tree_util.tree_structure(params)
-    return _compiled(axes_key, treedef, config, series)(params)
+    return _compiled(axes_key, treedef, config, series, known_zeros(params))(params)
 
 
 class BatchProgram:
@@ -286,7 +314,7 @@ class BatchProgram:
         self.treedef = jax.tree_util.tree_structure(params)
         self.config, self.chunk_size, self.series = config, chunk_size, series
         self.devices = devices
-        self.function = _compiled(self.axes_key, self.treedef, config, series)
+        self.function = _compiled(self.axes_key, self.treedef, config, series, known_zeros(params))
         start = time.perf_counter()
         lowered = self.function.lower(self.place(params))
         traced = time.perf_counter()

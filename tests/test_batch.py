@@ -93,7 +93,7 @@ def test_second_batch_of_same_size_does_not_recompile():
     import jax
 
     treedef = jax.tree_util.tree_structure(first.params)
-    compiled = fj._batch._compiled(axes_key, treedef, config, False)
+    compiled = fj._batch._compiled(axes_key, treedef, config, False, ("g", "alpha"))
     before = compiled._cache_size()
     fj.simulate_batch(second, config)
     assert compiled._cache_size() == before == 1
