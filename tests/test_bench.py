@@ -67,7 +67,11 @@ def test_bench_smallest_configuration(tmp_path):
         assert row[key] > 0, key
     assert row["steps_per_s"] == row["batch"] * 100 / row["run_s"]
     assert row["speedup"] > 0 and row["api_s"] > 0
-    assert row["step"]["kernels"] > 0 and row["step"]["transcendentals"] > 0
+    assert row["step"]["kernels"] > 0
+    # the paper preset has g = 0 and alpha = 0: the 13 cos per sample are left out of the
+    # step body (flexjax._zeros); what else there is (the sqrt of c_d) depends on constants only
+    # and XLA hoists it out of the loop
+    assert row["step"]["transcendentals"] == 0
 
     (ref,) = data["reference"]
     assert (ref["surface"], ref["history"], ref["n_steps"]) == ("pd_mu", "full", 100)
