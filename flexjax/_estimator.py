@@ -53,8 +53,9 @@ def estimate(
     tip_angle = state.theta_l - torque / q.K1
     tip_rate = state.theta_l_rate - torque_rate / q.K1
     tip_accel = accel.theta_l_rate - torque_accel / q.K1
-    damping = link_damping(q) * tip_rate
-    if "alpha" not in zeros:
+    if "alpha" in zeros:
+        damping = link_damping(q) * tip_rate
+    else:
         damping = link_damping(q) * jnp.cos(q.alpha * (tip_angle - state.theta_l)) * tip_rate
     balance = torque - q.m * q.l**2 * tip_accel - damping
     if "g" not in zeros:

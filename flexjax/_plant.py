@@ -103,8 +103,9 @@ def plant_rhs(
     )
     if force is None:
         force = contact_force(plant, env, state.theta_t, state.theta_t_rate, contact_width)
-    damping = link_damping(plant) * state.theta_t_rate
-    if "alpha" not in zeros:
+    if "alpha" in zeros:
+        damping = link_damping(plant) * state.theta_t_rate
+    else:
         damping = link_damping(plant) * jnp.cos(plant.alpha * deflection) * state.theta_t_rate
     tip_torque = torque - damping
     if "g" not in zeros:
