@@ -12,7 +12,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
-from ._config import Config, is_integer
+from ._config import Config
 from ._distributed import check_same_everywhere, gather_rows, process_checkpoint
 from ._files import save_npz_atomic
 from ._fingerprint import fingerprint
@@ -20,6 +20,7 @@ from ._memory import check_fits
 from ._params import Params
 from ._paths import check_checkpoint, load_npz
 from ._progress import Progress
+from ._pytree import is_integer
 from ._scenarios import Batch
 from ._simulate import Result, Series, _run, check_config
 from ._zeros import known_zeros

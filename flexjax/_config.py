@@ -25,11 +25,6 @@ def plain_scalar(value):
     return value
 
 
-def is_integer(value) -> bool:
-    """A Python or NumPy integer, not a bool."""
-    return isinstance(value, (int, np.integer)) and not isinstance(value, (bool, np.bool_))
-
-
 def _fail(field: str, value, allowed: str) -> None:
     raise ValueError(f"Config.{field} = {value!r} is not allowed; allowed: {allowed}")
 

@@ -16,6 +16,8 @@ from pathlib import Path
 import jax
 import numpy as np
 
+from ._pytree import is_integer
+
 LOOPBACK = ("127.0.0.1", "localhost", "::1", "[::1]")
 
 
@@ -30,16 +32,12 @@ def check_coordinator(address: str, *, what: str = "coordinator") -> tuple[str, 
     return host, int(port)
 
 
-def _whole(value) -> bool:
-    return isinstance(value, (int, np.integer)) and not isinstance(value, (bool, np.bool_))
-
-
 def check_processes(num_processes, process_id) -> tuple[int, int]:
     """``(num_processes, process_id)`` checked: ``num_processes >= 1`` and
     ``0 <= process_id < num_processes``; ``ValueError`` naming them otherwise."""
-    if not _whole(num_processes) or num_processes < 1:
+    if not is_integer(num_processes) or num_processes < 1:
         raise ValueError(f"num_processes = {num_processes!r}; allowed: an integer >= 1")
-    if not _whole(process_id) or not 0 <= process_id < num_processes:
+    if not is_integer(process_id) or not 0 <= process_id < num_processes:
         raise ValueError(
             f"process_id = {process_id!r}; allowed: an integer in 0-{int(num_processes) - 1} "
             f"(num_processes = {num_processes})"

@@ -17,6 +17,11 @@ import jax
 import numpy as np
 
 
+def is_integer(value) -> bool:
+    """A Python or NumPy integer, not a bool."""
+    return isinstance(value, (int, np.integer)) and not isinstance(value, (bool, np.bool_))
+
+
 def bounded(
     default: float,
     *,

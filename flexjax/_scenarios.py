@@ -14,9 +14,8 @@ import math
 
 import numpy as np
 
-from ._config import is_integer
 from ._params import Params
-from ._pytree import is_real_number, list_to_batch
+from ._pytree import is_integer, is_real_number, list_to_batch
 
 GROUPS = ("plant", "nominal", "environment", "impedance", "gains", "band")
 _BARE_SEARCH = ("plant", "environment", "impedance", "gains")

@@ -68,6 +68,7 @@ import numpy as np
 
 from ._fractional import gl_weights
 from ._operator import FractionalOperator
+from ._pytree import is_integer
 
 ORDER_RANGE = (-1.0, 2.0)
 
@@ -201,10 +202,6 @@ def _is_bool(value) -> bool:
     return isinstance(value, (bool, np.bool_))
 
 
-def _is_integer(value) -> bool:
-    return isinstance(value, (int, np.integer)) and not _is_bool(value)
-
-
 def _check_orders(orders) -> None:
     lo, hi = ORDER_RANGE
     for a in orders:
@@ -253,12 +250,12 @@ class SumOfExponentials(FractionalOperator):
         window = options.get("window", DEFAULT_WINDOW)
         step = options.get("step", DEFAULT_STEP[key])
         small = options.get("small_nodes", DEFAULT_SMALL_NODES[key])
-        if not _is_integer(window) or window < 3:
+        if not is_integer(window) or window < 3:
             raise ValueError(f"SumOfExponentials window = {window!r}; allowed: an integer >= 3")
         real = isinstance(step, (int, float, np.integer, np.floating)) and not _is_bool(step)
         if not (real and 0 < step <= 2):
             raise ValueError(f"SumOfExponentials step = {step!r}; allowed: a number in (0, 2]")
-        if not _is_integer(small) or small < 2:
+        if not is_integer(small) or small < 2:
             raise ValueError(f"SumOfExponentials small_nodes = {small!r}; allowed: an integer >= 2")
         window, small = int(window), int(small)
         self.n_history, self.n_total, self.block, self.dtype = n_history, n_total, block, dtype
