@@ -10,6 +10,7 @@ checkpoint (:func:`process_checkpoint`).
 
 from __future__ import annotations
 
+import contextlib
 import os
 from pathlib import Path
 
@@ -104,12 +105,26 @@ def process_checkpoint(path: str | os.PathLike) -> Path:
     return path.with_name(name)
 
 
+@contextlib.contextmanager
+def _collective(what: str):
+    """A collective whose peer process died is an expected failure: one ``ConnectionError``
+    (printed as one line by the command line), not a runtime traceback."""
+    try:
+        yield
+    except jax.errors.JaxRuntimeError as exc:
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise ConnectionError(
+            f"process {jax.process_index()} lost another process during {what} ({first})"
+        ) from None
+
+
 def sync_processes(name: str) -> None:
     """Wait until every process has reached ``sync_processes(name)`` (no-op for one)."""
     if jax.process_count() > 1:
         from jax.experimental import multihost_utils
 
-        multihost_utils.sync_global_devices(name)
+        with _collective(name):
+            multihost_utils.sync_global_devices(name)
 
 
 def check_same_everywhere(digest: str, *, what: str) -> None:
@@ -120,7 +135,9 @@ def check_same_everywhere(digest: str, *, what: str) -> None:
     from jax.experimental import multihost_utils
 
     mine = np.frombuffer(digest.encode().ljust(64)[:64], dtype=np.uint8)
-    digests = [bytes(row).decode().strip() for row in multihost_utils.process_allgather(mine)]
+    with _collective("the check that every process runs the same batch"):
+        rows = multihost_utils.process_allgather(mine)
+    digests = [bytes(row).decode().strip() for row in rows]
     other = next((i for i, d in enumerate(digests) if d != digests[0]), None)
     if other is not None:
         raise ValueError(
@@ -137,4 +154,5 @@ def gather_rows(tree):
         return tree
     from jax.experimental import multihost_utils
 
-    return multihost_utils.process_allgather(tree, tiled=True)
+    with _collective("the gathering of the results"):
+        return multihost_utils.process_allgather(tree, tiled=True)
