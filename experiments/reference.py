@@ -24,6 +24,7 @@ Public functions: :func:`simulate_reference` and :func:`metrics_reference`.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import numpy as np
 
@@ -185,6 +186,7 @@ def simulate_reference(
     impedance_angle: str = "load",
     surface_angle: str = "load",
     stick_threshold: float = 1e-6,
+    schedule: tuple | None = None,
 ) -> dict[str, np.ndarray]:
     """Simulate the closed loop (Blocks I–III + sliding-mode inner loop) sample by sample.
 
@@ -209,6 +211,10 @@ def simulate_reference(
         ``"load"`` (e = θ_l − θ_r) or ``"tip"`` (e = θ̂_t − θ_r) in the sliding surface.
     stick_threshold
         |n θ̇_l| below which the motor counts as stopped in the Coulomb model (5).
+    schedule
+        ``(times, {gain: knot values})``: those gains piecewise linear in time through the
+        knots (constant outside); a scheduled order blends one GL operator per knot,
+        Σ_i w_i(t) D^(α_i) (the definition of ``flexjax.Schedule``).
 
     Returns
     -------
@@ -255,19 +261,33 @@ def simulate_reference(
 
     # --- gains ----------------------------------------------------------------------------------
     S_p, S_i, S_d = gains["S_p"], gains["S_i"], gains["S_d"]
-    mu, lam = gains["mu"], gains["lam"]
     k_s, k_st = gains["k_s"], gains["k_st"]
     L_free, L_contact, phi = gains["L_free"], gains["L_contact"], gains["phi"]
 
+    # --- scheduled gains: knot values and the hat weights of the sample's time ---------------
+    times, knots = schedule if schedule is not None else ((0.0,), {})
+    n_knots = len(times)
+    knot = {
+        name: np.asarray(knots[name], float) if name in knots else np.full(n_knots, gains[name])
+        for name in ("mu", "lam")
+    }
+    weights = np.ones(1)
+
+    def hat(t: float) -> np.ndarray:
+        return np.array([np.interp(t, times, np.eye(n_knots)[i]) for i in range(n_knots)])
+
+    def blended(order) -> Callable[[np.ndarray, int], float]:
+        """Σ_i w_i D^(order(mu_i, lam_i)) at the current weights."""
+        ops = [_GL(order(knot["mu"][i], knot["lam"][i]), n_hist, dt) for i in range(n_knots)]
+        return lambda hist, k: sum(w * op(hist, k) for w, op in zip(weights, ops))
+
     # --- GL operators ---------------------------------------------------------------------------
-    if surface == "pd_mu":
-        D_mu_e = _GL(mu, n_hist, dt)
-        D_1mmu_ed = _GL(1.0 - mu, n_hist, dt)
-    elif surface == "pi_lambda_d_mu":
-        D_mu_e = _GL(mu, n_hist, dt)
-        D_mlam_e = _GL(-lam, n_hist, dt)
-        D_1mmu_ed = _GL(1.0 - mu, n_hist, dt)
-        D_2mlmm_e = _GL(2.0 - lam - mu, n_hist, dt)
+    if surface in ("pd_mu", "pi_lambda_d_mu"):
+        D_mu_e = blended(lambda m, la: m)
+        D_1mmu_ed = blended(lambda m, la: 1.0 - m)
+    if surface == "pi_lambda_d_mu":
+        D_mlam_e = blended(lambda m, la: -la)
+        D_2mlmm_e = blended(lambda m, la: 2.0 - la - m)
 
     e_hist = np.zeros(n_samples)
     ed_hist = np.zeros(n_samples)
@@ -285,6 +305,12 @@ def simulate_reference(
     for k in range(n_samples):
         t = k * dt
         th_l, dth_l, th_t, dth_t = x
+        if schedule is not None:
+            weights = hat(t)
+            at = {name: float(np.dot(values, weights)) for name, values in knots.items()}
+            S_p, S_i, S_d = at.get("S_p", S_p), at.get("S_i", S_i), at.get("S_d", S_d)
+            k_s, k_st, phi = at.get("k_s", k_s), at.get("k_st", k_st), at.get("phi", phi)
+            L_free, L_contact = at.get("L_free", L_free), at.get("L_contact", L_contact)
 
         # ---- Block II: measurable Γ_l, tip estimate (16) and force estimate (17) ---------------
         delta = th_l - th_t

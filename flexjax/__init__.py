@@ -60,6 +60,7 @@ from ._scenarios import Batch as Batch
 from ._scenarios import grid as grid
 from ._scenarios import relative_range as relative_range
 from ._scenarios import sample as sample
+from ._schedule import Schedule as Schedule
 from ._simulate import Result as Result
 from ._simulate import Series as Series
 from ._simulate import simulate as simulate

@@ -22,12 +22,16 @@ from ._paths import check_checkpoint, load_npz
 from ._progress import Progress
 from ._pytree import is_integer
 from ._scenarios import Batch
+from ._schedule import core_ndims, n_knots
 from ._simulate import Result, Series, _run, check_config
 from ._zeros import known_zeros
 
 
 def batch_axes(params: Params):
-    """Per-leaf vmap axes (0 for 1-D leaves, None for scalars) and the batch size.
+    """Per-leaf vmap axes (0 for batched leaves, None otherwise) and the batch size.
+
+    A leaf is batched when it has one axis more than one scenario's: a 1-D array for a
+    scalar parameter, (n, K) for the K knots of a ``Schedule``.
 
     Raises ``ValueError`` naming the leaves (``Params.plant.m``) whose lengths disagree, or
     that are empty.
@@ -35,12 +39,17 @@ def batch_axes(params: Params):
     leaves, treedef = jax.tree_util.tree_flatten_with_path(params)
     sizes = {}
     axes = []
-    for path, leaf in leaves:
-        ndim = jnp.ndim(leaf)
-        if ndim > 1:
+    for (path, leaf), core in zip(leaves, core_ndims(params)):
+        ndim = jnp.ndim(leaf) - core
+        if ndim > 1 or ndim < 0:
+            k = n_knots(params.gains)
+            allowed = (
+                "a scalar or a 1-D batch"
+                if core == 0
+                else f"({k},) knots of the Schedule, or (n, {k}) for a batch of n scenarios"
+            )
             raise ValueError(
-                f"Params{jax.tree_util.keystr(path)} has shape {np.shape(leaf)}; "
-                "allowed: a scalar or a 1-D batch"
+                f"Params{jax.tree_util.keystr(path)} has shape {np.shape(leaf)}; allowed: {allowed}"
             )
         axes.append(0 if ndim == 1 else None)
         if ndim == 1:
@@ -158,7 +167,9 @@ def _gains_batched(axes: Params) -> bool:
     return any(ax == 0 for ax in jax.tree_util.tree_leaves(axes.gains))
 
 
-def _check_chunks_fit(what, config, series, axes, chunk_size, devices, host_bytes) -> None:
+def _check_chunks_fit(
+    what, config, series, axes, chunk_size, devices, host_bytes, knots: int = 1
+) -> None:
     """The memory estimate of chunks of ``chunk_size`` scenarios over ``devices``."""
     check_fits(
         what,
@@ -166,6 +177,7 @@ def _check_chunks_fit(what, config, series, axes, chunk_size, devices, host_byte
         series_values=_series_values(series),
         scenarios=chunk_size,
         batched_orders=_gains_batched(axes),
+        knots=knots,
         devices=devices,
         host_bytes=host_bytes,
         hints=(f"a smaller chunk_size (now {chunk_size})",) if chunk_size > 1 else (),
@@ -245,7 +257,10 @@ def simulate_batch(
     itemsize = np.dtype(config.dtype).itemsize
     host_values = _series_values(series) * config.n_samples  # chunks, then concatenated: 2x
     host_bytes = 2 * own * processes * chunk_size * host_values * itemsize
-    _check_chunks_fit("simulate_batch", config, series, axes, chunk_size, devices, host_bytes)
+    _check_chunks_fit(
+        "simulate_batch", config, series, axes, chunk_size, devices, host_bytes,
+        n_knots(params.gains),
+    )  # fmt: skip
     treedef = jax.tree_util.tree_structure(params)
 
     def compiled():
@@ -294,6 +309,7 @@ def simulate_vmap(params: Params, config: Config | None = None, *, series: bool 
         series_values=_series_values(series),
         scenarios=size,
         batched_orders=_gains_batched(axes),
+        knots=n_knots(params.gains),
         hints=("fewer scenarios per call (simulate_batch runs them in chunks)",),
     )
     treedef = jax.tree_util.tree_structure(params)
@@ -353,5 +369,7 @@ def compile_batch(
     chunk_size = _chunk_size(chunk_size)
     devices = list(jax.local_devices() if devices is None else devices)
     chunk_size = -(-chunk_size // len(devices)) * len(devices)
-    _check_chunks_fit("compile_batch", config, series, axes, chunk_size, devices, 0)
+    _check_chunks_fit(
+        "compile_batch", config, series, axes, chunk_size, devices, 0, n_knots(params.gains)
+    )
     return BatchProgram(params, config, chunk_size, series, devices)

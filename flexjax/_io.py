@@ -9,6 +9,7 @@ import numpy as np
 
 from ._config import Config, plain_scalar
 from ._params import Params, preset
+from ._schedule import Schedule
 
 _GROUPS = ("plant", "nominal", "environment", "impedance", "gains", "band")
 
@@ -20,10 +21,44 @@ def params_to_dict(params: Params) -> dict:
         arr = np.asarray(x)
         return float(arr) if arr.ndim == 0 else arr.astype(float).tolist()
 
-    return {
+    out = {
         g: {f: plain(getattr(getattr(params, g), f)) for f in type(getattr(params, g)).field_names}
         for g in _GROUPS
     }
+    gains = params.gains
+    if isinstance(gains, Schedule):
+        times = None if gains.times is None else list(gains.times)
+        out["gains"] = {"schedule": {"by": gains.by, "times": times}, **out["gains"]}
+    return out
+
+
+def _schedule_from_dict(fields: dict, base) -> Schedule:
+    """``{"schedule": {"by": "time", "times": [...]}, "S_p": [knots], ...}``; gains not
+    given come from ``base`` (constant at every knot, or the base schedule's knots)."""
+    spec = fields["schedule"]
+    if not isinstance(spec, dict) or set(spec) - {"by", "times"}:
+        raise ValueError(
+            f"params['gains']['schedule'] = {spec!r}; allowed: an object with 'by' "
+            "('time' or 'contact') and 'times' (a list of knot times in s, for 'time')"
+        )
+    by, times = spec.get("by", "time"), spec.get("times")
+    knots = {k: v for k, v in fields.items() if k != "schedule"}
+    for name, value in knots.items():
+        if not isinstance(value, list):
+            raise ValueError(
+                f"params['gains'][{name!r}] = {value!r}; allowed: a list of knot values (or a "
+                "list of such lists, a batch) in a scheduled 'gains' group"
+            )
+    n = 2 if by == "contact" else len(times) if isinstance(times, list) else None
+    if n is None:
+        raise ValueError(f"params['gains']['schedule']['times'] = {times!r}; allowed: a list")
+    for name in Schedule.field_names:
+        if name not in knots:
+            if isinstance(base, Schedule) and base.n_knots == n:
+                knots[name] = getattr(base, name)
+            else:
+                knots[name] = np.repeat(np.asarray(getattr(base, name), float)[..., None], n, -1)
+    return Schedule(by=by, times=times, **knots)
 
 
 def params_from_dict(data: dict, base: Params | None = None) -> Params:
@@ -42,6 +77,15 @@ def params_from_dict(data: dict, base: Params | None = None) -> Params:
         current = getattr(base, group)
         if not isinstance(fields, dict):
             raise ValueError(f"params[{group!r}] must be an object of fields, got {fields!r}")
+        if group == "gains" and "schedule" in fields:
+            unknown_knots = set(fields) - {"schedule", *Schedule.field_names}
+            if unknown_knots:
+                raise ValueError(
+                    f"unknown field(s) {sorted(unknown_knots)} in params['gains']; allowed: "
+                    f"{['schedule', *Schedule.field_names]}"
+                )
+            changes[group] = _schedule_from_dict(fields, current)
+            continue
         bad = set(fields) - set(type(current).field_names)
         if bad:
             raise ValueError(

@@ -68,12 +68,15 @@ def available_bytes(device=None) -> tuple[int | None, str]:
     return _host_available()
 
 
-def run_bytes(config: Config, *, series_values: int, batched_orders: bool) -> tuple[dict, dict]:
+def run_bytes(
+    config: Config, *, series_values: int, batched_orders: bool, knots: int = 1
+) -> tuple[dict, dict]:
     """Bytes of one run by part: ``(shared, per_scenario)``.
 
     ``shared`` is allocated once per device whatever the batch, ``per_scenario`` once per
     scenario; ``series_values`` values are recorded per sample (0: no series), and the
-    operators' constants are per scenario when ``batched_orders`` (the gains are batched).
+    operators' constants are per scenario when ``batched_orders`` (the gains are batched);
+    scheduled gains of ``knots`` knots hold every order at every knot.
     """
     itemsize = np.dtype(config.dtype).itemsize
     index = 8 if jax.config.jax_enable_x64 else 4
@@ -86,7 +89,7 @@ def run_bytes(config: Config, *, series_values: int, batched_orders: bool) -> tu
     for orders in (surface.error_orders, surface.rate_orders):
         if orders:
             s, c = operator.memory_bytes(
-                len(orders), config=config, n_total=n_total, itemsize=itemsize
+                len(orders) * knots, config=config, n_total=n_total, itemsize=itemsize
             )
             state, constants = state + int(s), constants + int(c)
     per_scenario[f"{config.fractional} operator state"] = state
@@ -127,6 +130,7 @@ def check_fits(
     devices=None,
     host_bytes: int = 0,
     hints: tuple = (),
+    knots: int = 1,
 ) -> None:
     """Raise ``ValueError`` if ``what`` (a run of ``scenarios`` scenarios split over
     ``devices``, plus ``host_bytes`` of results gathered on the host) will not fit.
@@ -136,7 +140,7 @@ def check_fits(
     """
     devices = list(jax.local_devices()[:1] if devices is None else devices) or [None]
     shared, per_scenario = run_bytes(
-        config, series_values=series_values, batched_orders=batched_orders
+        config, series_values=series_values, batched_orders=batched_orders, knots=knots
     )
     on_device = -(-scenarios // len(devices))
     parts = dict(shared)

@@ -94,10 +94,15 @@ class Band:
             )
 
 
+class ScheduledGains:
+    """Base of gains the loop evaluates per sample (``flexjax.Schedule``)."""
+
+
 def check_lyapunov(gains: Gains) -> None:
     """Raise ``ValueError`` unless the sufficient conditions of (46) hold.
 
-    (46) needs k_s > 1/2 and dp/dsigma > 1 (both phases).
+    (46) needs k_s > 1/2 and dp/dsigma > 1 (both phases); for a ``Schedule``, at every
+    knot (hence at every instant: the schedule interpolates between its knots).
     """
     import numpy as np
 
@@ -135,8 +140,13 @@ class Params:
             value = getattr(self, name)
             if value is None:
                 object.__setattr__(self, name, kind())
+            elif name == "gains" and isinstance(value, ScheduledGains):
+                continue
             elif not isinstance(value, kind):
-                raise ValueError(f"Params.{name} = {value!r} must be a flexjax.{kind.__name__}")
+                also = " or a flexjax.Schedule" if name == "gains" else ""
+                raise ValueError(
+                    f"Params.{name} = {value!r} must be a flexjax.{kind.__name__}{also}"
+                )
 
 
 PRESETS = ("paper",)

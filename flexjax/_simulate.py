@@ -21,6 +21,7 @@ from ._metrics import Metrics, finalize, init_sums
 from ._operators import get_operator
 from ._params import Params
 from ._plant import PlantState
+from ._schedule import core_ndims, is_schedule, n_knots
 from ._sliding import nominal_model
 from ._stages import LoopState, Motion, Run, Sample, advance, control, estimate, guard, record
 from ._surfaces import get_surface
@@ -59,11 +60,13 @@ def _setup(params: Params, config: Config, n_total: int, zeros: tuple[str, ...])
     dtype = jnp.dtype(config.dtype)
     surface = get_surface(config.surface)
     operator = get_operator(config.fractional)
+    gains = params.gains
+    knots = [gains.knot(i) for i in range(gains.n_knots)] if is_schedule(gains) else [gains]
 
     def make(orders):
         if not orders:
             return None
-        values = [surface.order_value(name, params.gains) for name in orders]
+        values = [surface.order_value(name, gains) for name in orders for gains in knots]
         return operator.from_config(
             values, config=config, params=params, n_total=n_total, dtype=dtype
         )
@@ -171,6 +174,8 @@ def _run(params: Params, config: Config, series: bool, zeros: tuple[str, ...] = 
     ks = jnp.arange(n_total)
     times = ks.astype(dtype) * jnp.asarray(config.dt, dtype)
     angle_d, rate_d, accel_d = desired_trajectory(times)
+    gains = params.gains
+    timed = is_schedule(gains) and gains.by == "time"
     samples = Sample(
         k=ks,
         offset=jnp.tile(jnp.arange(block), n_blocks),
@@ -178,6 +183,7 @@ def _run(params: Params, config: Config, series: bool, zeros: tuple[str, ...] = 
         angle_d=angle_d,
         rate_d=rate_d,
         accel_d=accel_d,
+        knot_weights=gains.time_weights(times) if timed else None,
     )
     samples = jax.tree.map(lambda a: a.reshape(n_blocks, block, *a.shape[1:]), samples)
     final, outputs = jax.lax.scan(run_block, _initial_state(run, dtype), samples)
@@ -206,14 +212,16 @@ def check_config(config: Config) -> None:
 
 
 def _check_scalar_params(params: Params) -> None:
-    for path, leaf in jax.tree_util.tree_leaves_with_path(params):
+    leaves = jax.tree_util.tree_leaves_with_path(params)
+    for (path, leaf), core in zip(leaves, core_ndims(params)):
         if isinstance(leaf, jax.core.Tracer):
             continue
-        if np.ndim(leaf) != 0:
+        if np.ndim(leaf) != core:
             name = jax.tree_util.keystr(path)
+            what = "scalar leaves" if core == 0 else f"knots of shape ({n_knots(params.gains)},)"
             raise ValueError(
                 f"Params{name} has shape {np.shape(leaf)}; simulate() takes one scenario "
-                "(scalar leaves); allowed: scalars here, or use flexjax.simulate_batch for batches"
+                f"({what}); allowed: one scenario here, or use flexjax.simulate_batch for batches"
             )
 
 
@@ -238,5 +246,10 @@ def simulate(params: Params, config: Config | None = None, *, series: bool = Tru
         raise ValueError(f"params = {params!r} must be a flexjax.Params (see flexjax.preset)")
     check_config(config)
     _check_scalar_params(params)
-    check_fits("simulate", config, series_values=len(Series._fields) if series else 0)
+    check_fits(
+        "simulate",
+        config,
+        series_values=len(Series._fields) if series else 0,
+        knots=n_knots(params.gains),
+    )
     return _run_jit(params, config, series, known_zeros(params))

@@ -27,6 +27,7 @@ from ._metrics import MetricSums, accumulate
 from ._operator import FractionalOperator
 from ._params import Params
 from ._plant import PlantState, amplifier, contact_force, coupling_torque, plant_rhs, rk4_step
+from ._schedule import Schedule
 from ._sliding import Control, NominalModel, control_law
 from ._surfaces import Surface, SurfaceTerms
 
@@ -55,6 +56,7 @@ class Sample(NamedTuple):
     angle_d: jnp.ndarray  # theta_d (51), rad
     rate_d: jnp.ndarray  # its rate, rad/s
     accel_d: jnp.ndarray  # its acceleration, rad/s^2
+    knot_weights: jnp.ndarray | None = None  # hat weights (K,) of a time Schedule's knots
 
 
 class Motion(NamedTuple):
@@ -125,18 +127,33 @@ def estimate(*, run: Run, plant: PlantState, voltage) -> Sensing:
     )
 
 
-def _fractional(op: FractionalOperator | None, names, history, signal, sample: Sample):
-    """One step of an operator: its new state and its values by order name."""
+def _fractional(op: FractionalOperator | None, names, history, signal, sample: Sample, weights):
+    """One step of an operator: its new state and its values by order name (with scheduled
+    gains: the operator holds every order at every knot, blended by the knot ``weights``)."""
     if op is None:
         return history, {}
     history, values = op.step(history, signal, sample.k, sample.offset)
+    if weights is not None:
+        values = values.reshape(len(names), weights.shape[-1]) @ weights
     return history, {name: values[i] for i, name in enumerate(names)}
+
+
+def gains_at(gains, sample: Sample, contact):
+    """The gains of this sample and the knot weights (None for constant ``Gains``)."""
+    if not isinstance(gains, Schedule):
+        return gains, None
+    if gains.by == "time":
+        weights = sample.knot_weights
+    else:
+        weights = jnp.stack([1.0 - contact, contact])
+    return gains.at(weights), weights
 
 
 def control(*, run: Run, sample: Sample, state: LoopState, sensing: Sensing) -> Command:
     """Block III reference, errors, operators, surface and control law at one sample."""
     cfg, p, model, surface = run.config, run.params, run.model, run.surface
-    x, est, gains = state.motion.plant, sensing.estimate, p.gains
+    x, est = state.motion.plant, sensing.estimate
+    gains, weights = gains_at(p.gains, sample, sensing.contact)
     if cfg.impedance_angle == "load":
         imp_angle, imp_rate = x.theta_l, x.theta_l_rate
     else:
@@ -152,10 +169,10 @@ def control(*, run: Run, sample: Sample, state: LoopState, sensing: Sensing) -> 
         error, error_rate = est.tip_angle - ref.angle, est.tip_rate - ref.rate
     integral = state.integral + cfg.dt * error
     hist_e, frac_error = _fractional(
-        run.op_error, surface.error_orders, state.history_error, error, sample
+        run.op_error, surface.error_orders, state.history_error, error, sample, weights
     )
     hist_r, frac_rate = _fractional(
-        run.op_rate, surface.rate_orders, state.history_rate, error_rate, sample
+        run.op_rate, surface.rate_orders, state.history_rate, error_rate, sample, weights
     )
     terms = surface.terms(
         gains=gains,
