@@ -187,7 +187,8 @@ METRIC_UNITS = {
 
 
 def format_run(run: Mapping) -> str:
-    """One line describing a run: surface, observer, history, dtype, horizon, overrides."""
+    """One line describing a run: surface, observer, history, dtype, horizon, params file,
+    overrides."""
     history = run.get("history_length")
     parts = [
         surface_text(run["surface"]),
@@ -197,9 +198,11 @@ def format_run(run: Mapping) -> str:
         f"t_f = {run.get('horizon_s', 10.0):g} s",
     ]
     overrides = run.get("parameters") or {}
+    if run.get("params_file"):
+        parts.append(f"params {run['params_file']}")
     if overrides:
         parts.append(", ".join(f"{k} = {v:g}" for k, v in overrides.items()))
-    else:
+    elif not run.get("params_file"):
         parts.append("paper preset")
     return "; ".join(parts)
 

@@ -87,14 +87,16 @@ def run_fig11(
     json_path: str | Path | None = None,
     dtype: str = "float64",
     params: fj.Params | None = None,
+    params_file: str | None = None,
     **run_options,
 ) -> dict:
     """Simulate, plot and save Fig. 11; returns the JSON data: ``max_free_deviation_deg``
     (max over the scenarios and t <= t_c of |theta_t - theta_t(nominal)|, deg), where it
     happens, ``scenarios`` (``m``, ``v``, the metrics, ``status``, ``outcome``, ``note``,
     ``free_deviation_deg``) and ``claims``. ``levels`` are multiples of ``spread`` and
-    must include 0 (the nominal run). ``run_options``: ``surface``, ``observer``,
-    ``history_length``, ``horizon``."""
+    must include 0 (the nominal run). ``params_file``: the file ``params`` came from (named
+    in the JSON's run). ``run_options``: ``surface``, ``observer``, ``history_length``,
+    ``horizon``, ``base``."""
     levels = [float(lv) for lv in levels]
     if 0.0 not in levels:
         raise ValueError(f"levels = {levels!r} must include 0 (the nominal run)")
@@ -154,7 +156,8 @@ def run_fig11(
     }
     return figures.finish_figure(
         FIGURE, sweep, title=title, curves=curves, panels=panels, claims=claims, out=out,
-        json_path=json_path, rows=rows, extra=extra, ncol=3, decorate=decorate,
+        json_path=json_path, rows=rows, extra=extra, params_file=params_file, ncol=3,
+        decorate=decorate,
     )  # fmt: skip
 
 

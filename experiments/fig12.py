@@ -63,11 +63,13 @@ def run_fig12(
     json_path: str | Path | None = None,
     surface: str = "pd_mu",
     params: fj.Params | None = None,
+    params_file: str | None = None,
     **run_options,
 ) -> dict:
     """Simulate, plot and save Fig. 12; returns the JSON data (``scenarios``: one row per
     controller with ``controller``, ``observer``, the metrics, ``status``, ``outcome``,
-    ``note``; ``claims``). ``run_options``: ``history_length``, ``dtype``, ``horizon``."""
+    ``note``; ``claims``). ``params_file``: the file ``params`` came from (named in the
+    JSON's run). ``run_options``: ``history_length``, ``dtype``, ``horizon``, ``base``."""
     sweeps = {
         observer: sw.run_sweep({}, params=params, surface=surface, observer=observer, **run_options)
         for observer in (True, False)
@@ -106,7 +108,7 @@ def run_fig12(
     return figures.finish_figure(
         FIGURE, on, title=title, curves=curves, panels=panels(surface),
         claims=claims(sweeps[True], sweeps[False]), out=out, json_path=json_path, rows=rows,
-        record=record, ncol=1, decorate=decorate,
+        record=record, params_file=params_file, ncol=1, decorate=decorate,
     )  # fmt: skip
 
 

@@ -2,7 +2,7 @@
 
 (a) tip angle against the desired trajectory (51), deg; (b) contact force against F_d, N;
 (c) coupling torque Gamma_l, N m; (d) control voltage u, V. Saved as a PNG (dpi 200) with the
-plotted data as an NPZ beside it. Run ``flexjax fig7 [--out PATH]``.
+plotted data as an NPZ beside it. Run ``flexjax fig7 [--out PATH] [--params FILE]``.
 """
 
 from __future__ import annotations
@@ -40,11 +40,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )  # fmt: skip
     options.add_surfaces(parser)
     options.add_run_options(parser)
+    options.add_params(parser, options.EVERY_SURFACE + " (the NPZ names the file: params_file)")
 
 
 def run(args: argparse.Namespace) -> None:
     options.check_outputs({"--out": args.out, "--out (its .npz)": args.out.with_suffix(".npz")})
-    png, npz = make_fig7(args.out, surfaces=args.surfaces, **options.run_options(args))
+    params, path = options.loaded_params(args)
+    png, npz = make_fig7(
+        args.out, params, surfaces=args.surfaces, params_file=path, **options.run_options(args)
+    )
     print(f"wrote {png}\nwrote {npz}")
 
 
@@ -139,9 +143,15 @@ def _zoom(ax, runs, key, level: float, t_from: float) -> None:
         inset.spines[side].set_visible(True)
 
 
-def save_data(runs: Mapping[str, Mapping[str, np.ndarray]], F_d: float, out: str | Path) -> Path:
+def save_data(
+    runs: Mapping[str, Mapping[str, np.ndarray]],
+    F_d: float,
+    out: str | Path,
+    params_file: str | None = None,
+) -> Path:
     """The plotted data as NPZ: ``t``, ``theta_d_deg``, ``F_d``, ``surfaces`` and, per
-    surface, ``<surface>__theta_t_deg``, ``__F_e_N``, ``__Gamma_l_Nm``, ``__u_V``."""
+    surface, ``<surface>__theta_t_deg``, ``__F_e_N``, ``__Gamma_l_Nm``, ``__u_V``; with a
+    ``params_file`` (--params), its path as ``params_file``."""
     out = Path(out)
     first = next(iter(runs.values()))
     data = {
@@ -150,6 +160,8 @@ def save_data(runs: Mapping[str, Mapping[str, np.ndarray]], F_d: float, out: str
         "F_d": np.asarray(F_d, dtype=np.float64),
         "surfaces": np.asarray(list(runs)),
     }
+    if params_file is not None:
+        data["params_file"] = np.asarray(str(params_file))
     units = {"theta_t": "deg", "F_e": "N", "Gamma_l": "Nm", "u": "V"}
     for name, run in runs.items():
         for key, scale, _, _ in PANELS:
@@ -173,14 +185,16 @@ def save_run_plot(
 def make_fig7(
     out: str | Path = DEFAULT_OUT,
     params: fj.Params | None = None,
+    params_file: str | None = None,
     **run_options,
 ) -> tuple[Path, Path]:
-    """Simulate, plot and save Fig. 7; returns (PNG path, NPZ path)."""
+    """Simulate, plot and save Fig. 7; returns (PNG path, NPZ path). ``params_file``: the
+    file ``params`` came from (recorded in the NPZ)."""
     params = fj.preset("paper") if params is None else params
     runs = run_fig7(params, **run_options)
     F_d = float(params.impedance.F_d)
     theta_c_deg = float(params.environment.theta_c) * RAD2DEG
     fig = plot_panels(runs, F_d, theta_c_deg=theta_c_deg)
     png = save_figure(fig, out)
-    npz = save_data(runs, F_d, Path(out).with_suffix(".npz"))
+    npz = save_data(runs, F_d, Path(out).with_suffix(".npz"), params_file)
     return png, npz

@@ -29,7 +29,7 @@ def add_figure_options(
     parser: argparse.ArgumentParser, command: str, *, observer: bool = True
 ) -> None:
     """--out, --json, --surface, --horizon, the run options (--no-observer only with
-    ``observer``) and the processes' options of a robustness figure."""
+    ``observer``), --params and the processes' options of a robustness figure."""
     default = RESULTS_DIR / f"{command}.png"
     parser.add_argument(
         "--out", type=Path, default=default, metavar="PATH",
@@ -42,6 +42,7 @@ def add_figure_options(
     options.add_surface(parser, note=SURFACE_NOTE)
     options.add_horizon(parser)
     options.add_run_options(parser, observer=observer)
+    options.add_params(parser, options.VARIED)
     options.add_processes(parser)
 
 
@@ -56,9 +57,10 @@ def figure_options(args: argparse.Namespace) -> dict:
             "--json": json_path_for(args.out, args.json),
         }
     )
+    params, path = options.loaded_params(args)
     return dict(
         out=args.out, json_path=args.json, surface=args.surface, horizon=args.horizon,
-        **options.run_options(args),
+        params=params, params_file=path, **options.run_options(args),
     )  # fmt: skip
 
 
@@ -133,13 +135,15 @@ def run_sweep_figure(
     out: str | Path | None = None,
     json_path: str | Path | None = None,
     params: fj.Params | None = None,
+    params_file: str | None = None,
     **run_options,
 ) -> dict:
     """Simulate, plot and save the figure of ``spec`` over ``values`` (default: the
     paper's); returns the JSON data (``scenarios``: one row per value with the swept
     parameter, the metrics, ``status``, ``outcome``, ``note``; ``claims``).
+    ``params_file``: the file ``params`` came from (named in the JSON's run).
     ``run_options``: ``surface``, ``observer``, ``history_length``, ``dtype``,
-    ``horizon``."""
+    ``horizon``, ``base``."""
     values = spec.values if values is None else values
     sweep = sw.run_sweep({spec.name: values}, params=params, **run_options)
     held = sw.value_label(spec.held, sw.preset_value(sweep.params, spec.held))
@@ -149,7 +153,7 @@ def run_sweep_figure(
     out = spec.default_out if out is None else out
     return finish_figure(
         spec.figure, sweep, title=title, curves=curves, panels=panels, claims=claims, out=out,
-        json_path=json_path,
+        json_path=json_path, params_file=params_file,
     )  # fmt: skip
 
 
@@ -218,13 +222,14 @@ def finish_figure(
     rows: list[dict] | None = None,
     record: dict | None = None,
     extra: Mapping | None = None,
+    params_file: str | None = None,
     **plot_options,
 ) -> dict:
     """Plot and save the PNG (+ its data as NPZ) and the JSON; return the JSON data.
 
-    The JSON holds ``figure``, ``title``, ``run``, ``extra``'s keys, ``scenarios`` (one row
-    per scenario), ``claims`` (``{"claim", "holds", "measured"}``) and ``files``. With
-    several processes only process 0 writes.
+    The JSON holds ``figure``, ``title``, ``run`` (with a ``params_file``, its path),
+    ``extra``'s keys, ``scenarios`` (one row per scenario), ``claims`` (``{"claim",
+    "holds", "measured"}``) and ``files``. With several processes only process 0 writes.
     """
     params = sweep.params
     png, npz, path = Path(out), Path(out).with_suffix(".npz"), json_path_for(out, json_path)
@@ -243,7 +248,10 @@ def finish_figure(
     data = {
         "figure": figure,
         "title": title,
-        "run": sweep.record() if record is None else record,
+        "run": {
+            **(sweep.record() if record is None else record),
+            **options.params_record(params_file),
+        },
         **(extra or {}),
         "scenarios": sweep.rows() if rows is None else rows,
         "claims": claims,

@@ -1,6 +1,7 @@
 """Command-line options shared by the experiments, the checks of their counts and output
-paths (before any computation), the processes of a run (``jax.distributed``), and the one
-place that turns them into a :class:`flexjax.Config`."""
+paths (before any computation), the processes of a run (``jax.distributed``), the params
+files of ``--params`` (read when parsed), and the one place that turns them into a
+:class:`flexjax.Config`."""
 
 from __future__ import annotations
 
@@ -10,6 +11,7 @@ import os
 import sys
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from pathlib import Path
+from typing import NamedTuple
 
 import flexjax as fj
 
@@ -152,6 +154,99 @@ def join_processes(args: argparse.Namespace) -> int | None:
     return None
 
 
+class ParamsFile(NamedTuple):
+    """A ``--params`` file as :func:`flexjax.load_json` reads it."""
+
+    path: str
+    params: fj.Params  # the file's params over the paper preset
+    config: fj.Config  # the file's config over flexjax.Config's defaults
+
+
+def params_file(text: str) -> ParamsFile:
+    """An argparse type: a params file ``{"params": {...}, "config": {...}}`` (what ``flexjax
+    tune`` writes as ``params_<method>.json``); a bad one is refused when parsed, with the
+    message of :func:`flexjax.load_json` (the file's path first) on one line."""
+    try:
+        params, config = fj.load_json(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(" ".join(str(exc).split())) from None
+    return ParamsFile(text, params, config)
+
+
+GIVEN = "given_options"  # the namespace's set of the dests given on the command line
+
+# Run options a params file gives the defaults of: Config field -> (dest, option value).
+FILE_DEFAULTS = {
+    "surface": ("surface", lambda value: value),
+    "history_length": ("history", lambda value: value),
+    "dtype": ("dtype", lambda value: value),
+    "observer": ("no_observer", lambda value: not value),
+}
+
+
+class _Given(argparse.Action):
+    """Store an option's value (``const`` for a flag) and note that it was given: a params
+    file sets only the run options not given (:class:`_ParamsAction`), in any order."""
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        setattr(namespace, self.dest, self.const if self.nargs == 0 else values)
+        setattr(namespace, GIVEN, {*getattr(namespace, GIVEN, ()), self.dest})
+
+
+class _ParamsAction(argparse.Action):
+    """Store the :class:`ParamsFile` and set the run options of this command that were not
+    given (:data:`FILE_DEFAULTS`) from the file's config."""
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        setattr(namespace, self.dest, values)
+        given = getattr(namespace, GIVEN, ())
+        for field, (dest, value) in FILE_DEFAULTS.items():
+            if hasattr(namespace, dest) and dest not in given:
+                setattr(namespace, dest, value(getattr(values.config, field)))
+
+
+PARAMS_HELP = (
+    "params file (JSON: {'params': ..., 'config': ...}; flexjax tune writes "
+    "params_<method>.json): its params (the gains and any others) replace the paper "
+    "preset's; its config gives the defaults of the run options (--surface, --history, "
+    "--dtype, --no-observer, --horizon where the command has them) and every Config field "
+    "without an option (dt, fractional, ...); options given here win"
+)
+
+# The end of the --params help of the commands that run several surfaces (table3, fig7).
+EVERY_SURFACE = (
+    "; the file's gains run on every surface of --surfaces (gains tuned for one surface are "
+    "applied to all of them), the file's surface is not used"
+)
+
+# The end of the --params help of the figures and the Monte Carlo report.
+VARIED = (
+    "; what the command varies (swept or sampled values; the observer of Fig. 12) replaces "
+    "the file's values, ranges relative to the nominal value are relative to the file's; the "
+    "JSON's run names the file (params_file)"
+)
+
+
+def add_params(parser: argparse.ArgumentParser, note: str = "") -> None:
+    """--params FILE (:func:`params_file`), stored as ``params_file``; ``note`` ends the help
+    with what the command does with it."""
+    parser.add_argument(
+        "--params", dest="params_file", type=params_file, action=_ParamsAction, default=None,
+        metavar="FILE", help=PARAMS_HELP + note,
+    )  # fmt: skip
+
+
+def loaded_params(args: argparse.Namespace) -> tuple[fj.Params | None, str | None]:
+    """(the --params file's params, its path), or (None, None) without --params."""
+    loaded = getattr(args, "params_file", None)
+    return (None, None) if loaded is None else (loaded.params, loaded.path)
+
+
+def params_record(path: str | None) -> dict:
+    """What a run's JSON record says of --params: ``{"params_file": path}``, or nothing."""
+    return {} if path is None else {"params_file": str(path)}
+
+
 def history(text: str) -> int | None:
     """``--history N|full``: a whole number of samples, or None (full memory)."""
     if text.lower() in ("full", "none"):
@@ -167,23 +262,29 @@ def history(text: str) -> int | None:
 def add_run_options(parser: argparse.ArgumentParser, *, observer: bool = True) -> None:
     """--dtype, --history and (unless ``observer=False``) --no-observer."""
     group = parser.add_argument_group("simulation")
-    group.add_argument("--dtype", default="float64", help="float64 (default) or float32")
     group.add_argument(
-        "--history", type=history, default=None, metavar="N|full",
+        "--dtype", action=_Given, default="float64", help="float64 (default) or float32"
+    )
+    group.add_argument(
+        "--history", type=history, action=_Given, default=None, metavar="N|full",
         help="Grunwald-Letnikov history length in samples (default: full memory)",
     )  # fmt: skip
     if observer:
         group.add_argument(
-            "--no-observer", action="store_true",
+            "--no-observer", action=_Given, nargs=0, const=True, default=False,
             help="disturbance observer off (the conventional SMC of section 6.5)",
         )  # fmt: skip
 
 
 def run_options(args: argparse.Namespace) -> dict:
-    """The keyword arguments of :func:`make_config` that :func:`add_run_options` parsed."""
+    """The keyword arguments of :func:`make_config` that :func:`add_run_options` parsed
+    (with --params, ``base``: the file's config)."""
     options = dict(history_length=args.history, dtype=args.dtype)
     if hasattr(args, "no_observer"):
         options["observer"] = not args.no_observer
+    loaded = getattr(args, "params_file", None)
+    if loaded is not None:
+        options["base"] = loaded.config
     return options
 
 
@@ -196,7 +297,7 @@ def add_horizon(parser: argparse.ArgumentParser) -> None:
 
 def add_surface(parser: argparse.ArgumentParser, default: str = "pd_mu", note: str = "") -> None:
     parser.add_argument(
-        "--surface", default=default,
+        "--surface", action=_Given, default=default,
         help=f"sliding surface, one of {', '.join(fj.SURFACES)} (default: {default}{note})",
     )  # fmt: skip
 
@@ -215,16 +316,20 @@ def make_config(
     history_length: int | None = None,
     dtype: str = "float64",
     horizon: float | None = None,
+    base: fj.Config | None = None,
     **fields,
 ) -> fj.Config:
     """The Config of an experiment; with a horizon shorter than the paper's 10 s the metric
     windows (t_c = 3, t_p = 4.5, t_steady = 8 s) are clipped to it. ``fields`` are other
-    Config fields (``fractional="soe"``, ...)."""
-    base = fj.Config()
+    Config fields (``fractional="soe"``, ...); the fields not set come from ``base`` (a
+    --params file's config; default: flexjax.Config's defaults)."""
+    start = fj.Config() if base is None else base
     changes = dict(surface=surface, observer=observer, history_length=history_length, dtype=dtype)
     if horizon is not None:
         changes["horizon"] = horizon
         if isinstance(horizon, (int, float)) and math.isfinite(horizon) and horizon > 0:
             for name in ("t_c", "t_p", "t_steady"):
-                changes[name] = min(getattr(base, name), float(horizon))
-    return fj.Config(**changes, **fields)
+                changes[name] = min(getattr(start, name), float(horizon))
+    if base is None:
+        return fj.Config(**changes, **fields)
+    return base.replace(**changes, **fields)

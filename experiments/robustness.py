@@ -120,12 +120,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     options.add_horizon(parser)
     parser.add_argument("--no-progress", action="store_true", help="no progress line")
     options.add_run_options(parser)
+    options.add_params(parser, options.VARIED)
     options.add_processes(parser)
 
 
 def run(args: argparse.Namespace) -> int | None:
+    params, path = options.loaded_params(args)
     ranges = default_ranges(
-        k_e=args.k_e, v_e=args.v_e, m_rel=args.m_rel, v_rel=args.v_rel,
+        params, k_e=args.k_e, v_e=args.v_e, m_rel=args.m_rel, v_rel=args.v_rel,
         gamma_c_rel=args.gamma_c_rel,
     )  # fmt: skip
     ranges.update(extra_range(spec) for spec in args.range)
@@ -142,7 +144,7 @@ def run(args: argparse.Namespace) -> int | None:
         args.n, seed=args.seed, surface=args.surface, ranges=ranges,
         chunk_size=args.chunk_size, checkpoint=checkpoint, fresh=args.fresh,
         progress=not args.no_progress, out=args.out, horizon=args.horizon,
-        **options.run_options(args),
+        params=params, params_file=path, **options.run_options(args),
     )  # fmt: skip
     if fj.is_main_process():
         print(format_summary(data))
@@ -212,6 +214,7 @@ def run_robustness(
     out: str | Path = DEFAULT_OUT,
     plots: bool = True,
     params: fj.Params | None = None,
+    params_file: str | None = None,
     **run_options,
 ) -> dict:
     """Sample, simulate, summarise and write the report; returns the JSON data.
@@ -226,7 +229,8 @@ def run_robustness(
         fresh: discard the checkpoint's chunks instead of resuming from them.
         out: the JSON path; the CSV and the PNGs are written beside it (:func:`report_files`;
             checked before sampling).
-        run_options: ``observer``, ``history_length``, ``horizon`` (as ``flexjax.Config``).
+        params, params_file: the scenario (default: the paper preset), the file it came from.
+        run_options: ``observer``, ``history_length``, ``horizon``, ``base`` (make_config).
 
     With several processes (``jax.distributed``) every process calls this with the same
     arguments and gets the data; only process 0 writes the files.
@@ -267,6 +271,7 @@ def run_robustness(
             "band": BAND,
             "ranges": {k: list(v) for k, v in ranges.items()},
             "columns": column_names(list(batch.values)),
+            **options.params_record(params_file),
         },
         "summary": summary,
         "scenarios": rows,

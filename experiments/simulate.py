@@ -1,5 +1,6 @@
-"""``flexjax simulate``: one closed-loop run of the paper preset with parameters changed on
-the command line; prints its metrics, optionally writes them as JSON and a Fig. 7-style PNG.
+"""``flexjax simulate``: one closed-loop run of the paper preset (or of a ``--params`` file)
+with parameters changed on the command line; prints its metrics, optionally writes them as
+JSON and a Fig. 7-style PNG.
 """
 
 from __future__ import annotations
@@ -37,6 +38,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     options.add_surface(parser)
     options.add_horizon(parser)
     options.add_run_options(parser)
+    options.add_params(parser, "; the parameter options below change the file's values")
     preset = fj.preset("paper")
     group = parser.add_argument_group(
         "parameters (default: the paper preset; --m, --v, --gamma-c change the true plant, "
@@ -58,8 +60,10 @@ def run(args: argparse.Namespace) -> None:
     options.check_outputs({"--json": args.json, "--plot": args.plot})
     overrides = {name: getattr(args, name) for name in PARAMETER_HELP}
     overrides = {k: v for k, v in overrides.items() if v is not None}
+    loaded, path = options.loaded_params(args)
     params, config, result = common.run_single(
         overrides,
+        params=loaded,
         surface=args.surface,
         horizon=args.horizon,
         series=args.plot is not None,
@@ -70,7 +74,7 @@ def run(args: argparse.Namespace) -> None:
     except ValueError as exc:
         print(f"note: {exc} (a sufficient condition only)", file=sys.stderr)
     metrics = common.metrics_dict(result.metrics, common.RUN_METRIC_KEYS)
-    record = common.run_record(config, overrides)
+    record = {**common.run_record(config, overrides), **options.params_record(path)}
     print(common.format_run(record))
     print(common.format_metrics(metrics))
     if args.json is not None:

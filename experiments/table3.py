@@ -1,4 +1,5 @@
-"""Table III of the paper: the four sliding surfaces with the paper preset.
+"""Table III of the paper: the four sliding surfaces with the paper preset (or with the
+gains of a ``--params`` file, the same for every surface).
 
 Run ``flexjax table3``. Prints our e_p, e_f, RMSE and RMSV beside the paper's values, with
 the contact time, the steady force and max |u|.
@@ -19,13 +20,20 @@ from .common import METRIC_KEYS, PAPER_TABLE3, SURFACES, metrics_dict, run_surfa
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     options.add_surfaces(parser)
     options.add_run_options(parser)
-    parser.add_argument("--json", type=Path, metavar="PATH", help="write the rows as JSON")
+    options.add_params(parser, options.EVERY_SURFACE)
+    parser.add_argument(
+        "--json", type=Path, metavar="PATH",
+        help="write the rows as JSON (with --params, each row names the file: params_file)",
+    )  # fmt: skip
 
 
 def run(args: argparse.Namespace) -> None:
     options.check_outputs({"--json": args.json})
-    rows = run_table3(surfaces=args.surfaces, **options.run_options(args))
-    print(format_table3(rows, title=describe(**options.run_options(args))))
+    params, path = options.loaded_params(args)
+    rows = run_table3(params, surfaces=args.surfaces, **options.run_options(args))
+    rows = {surface: {**row, **options.params_record(path)} for surface, row in rows.items()}
+    title = describe(not args.no_observer, args.history, args.dtype, params_file=path)
+    print(format_table3(rows, title=title))
     if args.json is not None:
         write_table3(args.json, rows)
         print(f"wrote {args.json}")
@@ -81,9 +89,12 @@ def write_table3(path, rows: dict[str, dict]) -> None:
     fj.write_json_atomic(path, rows)
 
 
-def describe(observer: bool, history_length: int | None, dtype: str) -> str:
+def describe(
+    observer: bool, history_length: int | None, dtype: str, params_file: str | None = None
+) -> str:
     history = "full" if history_length is None else f"{history_length} samples"
+    source = "paper preset" if params_file is None else f"params {params_file}"
     return (
-        f"Table III (paper preset, {dtype}, GL history {history}, "
+        f"Table III ({source}, {dtype}, GL history {history}, "
         f"observer {'on' if observer else 'off'}): ours beside the paper"
     )

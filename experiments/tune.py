@@ -11,20 +11,21 @@ memory. Robust mode tunes on a seeded training batch and reports a disjoint held
 
 Writes into ``--out-dir``: ``tune.json`` (the results), ``history_<method>.csv/.json``,
 ``convergence.png`` (best J against simulations, all three methods), ``transients.png``
-(Fig. 7-like panels: Table II, gradient-tuned and CMA-ES gains) and the checkpoints that
+(Fig. 7-like panels: Table II, gradient-tuned and CMA-ES gains), ``params_<method>.json``
+(the gains of each method with the exact Config they are reported on, for ``--params`` of
+the other commands; experiments/tune_setup.py) and the checkpoints that
 ``--resume`` continues from (``checkpoint_tuned.npz``, ``checkpoint_cmaes.npz``). Both are
 fingerprinted with everything their run depends on (the objective, the start and the
 method's settings: iterations, learning rate, popsize, seed, budget, ...): a corrupt one or
 another run's is an error naming the file, never reused; ``--fresh`` starts over. The
 options, the output folder and every file in it are checked before the gradient phase.
+``--surface all`` tunes every surface by the gradient method (experiments/tune_surfaces.py).
 """
 
 from __future__ import annotations
 
 import argparse
-import csv
 import dataclasses
-import io
 import sys
 import time
 from pathlib import Path
@@ -34,16 +35,26 @@ import numpy as np
 import flexjax as fj
 import tuning as tu
 
-from . import options
+from . import options, tune_surfaces
 from .common import RESULTS_DIR, enable_x64
 from .tune_report import format_table, plot_convergence, plot_transients
+from .tune_setup import (
+    configs,
+    objective_of,
+    settings_record,
+    tuned_params,
+    write_csv,
+    write_params,
+)
 
 MODES = ("nominal", "robust")
 TUNING_HISTORY = 1000  # GL samples while tuning (full memory for PI^lambda D^mu)
 CHECKPOINTS = {"tuned": "checkpoint_tuned.npz", "cmaes": "checkpoint_cmaes.npz"}
+SEARCHES = ("tuned", "cmaes", "random")  # the methods a run runs (Table II is not run)
 OUTPUTS = (
     "tune.json", "convergence.png", "transients.png",
-    *(f"history_{m}.{ext}" for m in ("tuned", "cmaes", "random") for ext in ("json", "csv")),
+    *(f"history_{m}.{ext}" for m in SEARCHES for ext in ("json", "csv")),
+    *(f"params_{m}.json" for m in SEARCHES),
 )  # fmt: skip
 # Options fields that count (command-line option, smallest value).
 COUNTS = {
@@ -96,25 +107,11 @@ class Options:
         return RESULTS_DIR / "tune" / f"{self.mode}_{self.surface}"
 
 
-def _objective(opts: Options, space: tu.Space, base: fj.Params, config: fj.Config):
-    if opts.mode == "nominal":
-        params = base
-    else:
-        ranges = tu.robust_ranges(base, opts.uncertainty)
-        params = tu.training_batch(base, opts.n_train, seed=opts.seed, ranges=ranges).params
-    return tu.Objective(space, config, params, aggregation=opts.aggregation, rmsv_cap=opts.rmsv_cap)
-
-
 def _history_files(directory: Path, method: str, history: list) -> None:
     rows = [{k: v for k, v in row.items() if k != "z"} for row in history]
     fj.write_json_atomic(directory / f"history_{method}.json", history)
-    if not rows:
-        return
-    buf = io.StringIO()
-    writer = csv.DictWriter(buf, fieldnames=list(rows[0]), lineterminator="\n")
-    writer.writeheader()
-    writer.writerows(rows)
-    fj.write_text_atomic(directory / f"history_{method}.csv", buf.getvalue())
+    if rows:
+        write_csv(directory / f"history_{method}.csv", rows)
 
 
 def check_directory(directory: Path) -> None:
@@ -132,12 +129,9 @@ def run_tune(opts: Options) -> dict:
     directory = opts.directory()
     check_directory(directory)
     base = fj.preset("paper")
-    exact_config = options.make_config(opts.surface)
-    config = options.make_config(opts.surface, history_length=opts.tuning_history())
-    if opts.smoothing:
-        config = tu.smoothed(config)
+    exact_config, config = configs(opts.surface, opts.tuning_history(), opts.smoothing)
     space = tu.Space.create(extras=opts.extras, dt=config.dt, tie_L=not opts.split_L)
-    objective = _objective(opts, space, base, config)
+    objective = objective_of(opts, space, base, config)
     z0 = space.from_params(base)
     settings = tu.Settings(
         optimizer=opts.optimizer, iters=opts.iters, learning_rate=opts.learning_rate
@@ -206,6 +200,11 @@ def run_tune(opts: Options) -> dict:
         "cmaes": [(r["n_sims"], r["best_J"]) for r in cma.history],
         "random": [(r["n_sims"], r["best_J"]) for r in rnd.history],
     }
+    results["params_files"] = {}  # each method's gains, for --params of the other commands
+    for m in SEARCHES:
+        params = tuned_params(space, points[m], base)
+        path = write_params(directory / f"params_{m}.json", params, exact_config)
+        results["params_files"][m] = str(path)
     fj.write_json_atomic(directory / "tune.json", results)
     plot_convergence(results, directory / "convergence.png")
     plot_transients(space, points, base=base, config=exact_config, out=directory / "transients.png")
@@ -223,14 +222,7 @@ def _lyapunov_ok(space, z, base) -> bool:
 def _run_record(opts, config, exact_config, objective, *, settings) -> dict:
     """How the run was set up (``tune.json``'s ``run``)."""
     return {
-        "mode": opts.mode,
-        "surface": opts.surface,
-        "optimizer": opts.optimizer,
-        "iterations": opts.iters,
-        "learning_rate": opts.learning_rate,
-        "schedule": settings.schedule,
-        "seed": opts.seed,
-        "smoothing": opts.smoothing,
+        **settings_record(opts, settings),
         "tuning_history_length": config.history_length,
         "evaluation": "exact model, full memory"
         if exact_config.history_length is None
@@ -256,10 +248,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "reported on a disjoint held-out batch (default: nominal)",
     )  # fmt: skip
     parser.add_argument(
-        "--iters", type=options.count(1), default=d.iters, metavar="N",
-        help=f"gradient iterations (default {d.iters})",
+        "--iters", type=options.count(1), default=None, metavar="N",
+        help=f"gradient iterations (default {d.iters}; with --surface all "
+        f"{tune_surfaces.DEFAULT_ITERS} per surface)",
     )  # fmt: skip
-    parser.add_argument("--surface", default=d.surface, help="sliding surface (default pd_mu)")
+    parser.add_argument(
+        "--surface", default=d.surface,
+        help=f"sliding surface (default {d.surface}), or all: the gradient method alone (no "
+        "baselines) tunes each of the four surfaces with the same settings, a short run by "
+        f"default ({tune_surfaces.DEFAULT_ITERS} iterations each), and prints Table III with "
+        "Table II's, the tuned and the paper's numbers (table3_tuned.json/.csv, "
+        "params_<surface>.json)",
+    )  # fmt: skip
     parser.add_argument(
         "--optimizer", default=d.optimizer, choices=tu.OPTIMIZERS,
         help="adam (clipped, default) or lbfgs (zoom line search)",
@@ -282,7 +282,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         start.add_argument(flag, action="store_true", help=text)
     parser.add_argument(
         "--out-dir", type=Path, default=None, metavar="DIR",
-        help="output folder (default results/tune/<mode>_<surface>)",
+        help="output folder (default results/tune/<mode>_<surface>); the gains of each "
+        "method go there as params_<method>.json, for --params of the other commands",
     )  # fmt: skip
     parser.add_argument(
         "--json", type=Path, default=None, metavar="PATH", help="also write the results JSON here"
@@ -346,16 +347,20 @@ def options_from_args(args: argparse.Namespace) -> Options:
         for f in dataclasses.fields(Options)
         if f.name != "progress"
     }
+    if values["iters"] is None:
+        every = values["surface"] == tune_surfaces.ALL
+        values["iters"] = tune_surfaces.DEFAULT_ITERS if every else Options.iters
     return Options(**{**values, "extras": tuple(args.extras)}, progress=not args.quiet)
 
 
 def run(args: argparse.Namespace) -> int | None:
     opts = options_from_args(args)
-    if opts.surface not in fj.SURFACES:
+    every = opts.surface == tune_surfaces.ALL
+    if not every and opts.surface not in fj.SURFACES:
         options.make_config(opts.surface)  # raises the ValueError naming Config.surface
     options.check_outputs({"--json": args.json})
     try:
-        results = run_tune(opts)
+        results = tune_surfaces.run_surfaces(opts) if every else run_tune(opts)
     except KeyboardInterrupt:
         print(
             f"\ninterrupted: the last checkpoint in {opts.directory()} is valid; "
@@ -363,12 +368,17 @@ def run(args: argparse.Namespace) -> int | None:
             file=sys.stderr,
         )
         return 130
-    print(format_table(results))
     directory = opts.directory()
-    print(
-        f"wrote {directory / 'tune.json'}, {directory / 'convergence.png'}, "
-        f"{directory / 'transients.png'}"
-    )
+    if every:
+        print(tune_surfaces.format_table(results))
+        print(f"wrote {directory / 'table3_tuned.json'}, {directory / 'table3_tuned.csv'}")
+    else:
+        print(format_table(results))
+        print(
+            f"wrote {directory / 'tune.json'}, {directory / 'convergence.png'}, "
+            f"{directory / 'transients.png'}"
+        )
+    print("params files (for --params FILE): " + ", ".join(results["params_files"].values()))
     if args.json is not None:
         fj.write_json_atomic(args.json, results)
         print(f"wrote {args.json}")
