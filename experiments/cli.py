@@ -37,6 +37,9 @@ COMMANDS: dict[str, Command] = {
     "table3": Command("experiments.table3", "Table III: the four surfaces beside the paper"),
     "fig7": Command("experiments.fig7", "Fig. 7: transient response of the four surfaces"),
     "tune": Command("experiments.tune", "gradient tuning of the gains vs CMA-ES and random search"),
+    "tune-study": Command(
+        "experiments.tune_study", "every tuning method on every problem, several seeds (JSON)"
+    ),
     "fig8": Command("experiments.fig8", "Fig. 8: environment stiffness k_e sweep"),
     "fig9": Command("experiments.fig9", "Fig. 9: environment damping v_e sweep"),
     "fig10": Command("experiments.fig10", "Fig. 10: hypothetical stiffness k_e* sweep"),

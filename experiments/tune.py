@@ -39,8 +39,13 @@ from . import options, tune_surfaces
 from .common import RESULTS_DIR, enable_x64
 from .tune_report import format_table, plot_convergence, plot_transients
 from .tune_setup import (
+    DEFAULT_METHOD,
+    METHOD_TEXT,
+    METHODS,
     configs,
+    method_of,
     objective_of,
+    run_method,
     settings_record,
     tuned_params,
     write_csv,
@@ -48,7 +53,6 @@ from .tune_setup import (
 )
 
 MODES = ("nominal", "robust")
-TUNING_HISTORY = 1000  # GL samples while tuning (full memory for PI^lambda D^mu)
 CHECKPOINTS = {"tuned": "checkpoint_tuned.npz", "cmaes": "checkpoint_cmaes.npz"}
 SEARCHES = ("tuned", "cmaes", "random")  # the methods a run runs (Table II is not run)
 OUTPUTS = (
@@ -59,7 +63,7 @@ OUTPUTS = (
 # Options fields that count (command-line option, smallest value).
 COUNTS = {
     "iters": ("--iters", 1), "n_train": ("--n-train", 1), "n_held_out": ("--n-held-out", 1),
-    "popsize": ("--popsize", 2), "seed": ("--seed", 0),
+    "popsize": ("--popsize", 2), "seed": ("--seed", 0), "budget": ("--budget", 16),
 }  # fmt: skip
 __all__ = ["Options", "add_arguments", "format_table", "run", "run_tune"]
 
@@ -69,7 +73,9 @@ class Options:
     """What ``flexjax tune`` runs (the command-line options)."""
 
     mode: str = "nominal"
-    iters: int = 100
+    method: str = DEFAULT_METHOD
+    budget: int = 1024
+    iters: int | None = None  # the plain gradient: iterations (None: what the budget pays)
     surface: str = "pd_mu"
     optimizer: str = "adam"
     smoothing: bool = False
@@ -83,7 +89,7 @@ class Options:
     uncertainty: str = "full"
     n_train: int = 12
     n_held_out: int = 64
-    history: int | None = -1  # -1: TUNING_HISTORY (full for pi_lambda_d_mu); None: full
+    history: int | None = None  # None: full memory (fractional="soe"); N: GL history
     rmsv_cap: float | None = None
     popsize: int = 16
     progress: bool = True
@@ -91,15 +97,17 @@ class Options:
     def __post_init__(self):
         if self.mode not in MODES:
             raise ValueError(f"mode {self.mode!r}; allowed: {list(MODES)}")
+        if self.method not in METHODS:
+            raise ValueError(f"--method {self.method!r}; allowed: {list(METHODS)}")
         for name, (option, low) in COUNTS.items():
             value = getattr(self, name)
+            if value is None and name == "iters":
+                continue
             if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < low:
                 raise ValueError(f"{option} {value!r}; allowed: a whole number >= {low}")
 
     def tuning_history(self) -> int | None:
-        if self.history != -1:
-            return self.history
-        return None if self.surface == "pi_lambda_d_mu" else TUNING_HISTORY
+        return self.history
 
     def directory(self) -> Path:
         if self.out_dir is not None:
@@ -133,9 +141,7 @@ def run_tune(opts: Options) -> dict:
     space = tu.Space.create(extras=opts.extras, dt=config.dt, tie_L=not opts.split_L)
     objective = objective_of(opts, space, base, config)
     z0 = space.from_params(base)
-    settings = tu.Settings(
-        optimizer=opts.optimizer, iters=opts.iters, learning_rate=opts.learning_rate
-    )
+    settings = method_of(opts, objective)
     cmaes = tu.CMAES(popsize=opts.popsize, seed=opts.seed)
     if opts.resume:
         for name, method in (("tuned", settings), ("cmaes", cmaes)):
@@ -143,13 +149,10 @@ def run_tune(opts: Options) -> dict:
     directory.mkdir(parents=True, exist_ok=True)
     start_from = dict(resume=opts.resume, progress=opts.progress)
 
-    tuned = tu.optimize(
-        objective, z0, settings, checkpoint=directory / CHECKPOINTS["tuned"],
-        label=f"tune {opts.optimizer}", **start_from,
-    )  # fmt: skip
+    tuned = run_method(opts, objective, z0, directory / CHECKPOINTS["tuned"], f"tune {opts.method}")
     wall = {"tuned": tuned.wall_s}  # summed over resumed runs
     _history_files(directory, "tuned", tuned.history)
-    budget = tuned.n_sims
+    budget = tuned.n_sims if isinstance(settings, tu.Settings) else opts.budget
 
     cma = tu.search(
         objective, z0, budget, cmaes, checkpoint=directory / CHECKPOINTS["cmaes"], **start_from
@@ -194,7 +197,13 @@ def run_tune(opts: Options) -> dict:
         "random": rnd.n_sims,
     }
     results["wall_s"] = wall
-    results["tuned_run"] = {"iterations": tuned.n_iters, "stopped": tuned.stopped}
+    results["tuned_run"] = {
+        "method": tuned.method,
+        "label": METHOD_TEXT[tuned.method],
+        "steps": tuned.n_steps,
+        "gradients": tuned.n_gradients,
+        "stopped": tuned.stopped,
+    }
     results["convergence"] = {
         "tuned": [(r["n_sims"], r["best_J"]) for r in tuned.history],
         "cmaes": [(r["n_sims"], r["best_J"]) for r in cma.history],
@@ -230,7 +239,9 @@ def _run_record(opts, config, exact_config, objective, *, settings) -> dict:
         "tunables": objective.space.describe(),
         "aggregation": objective.aggregation,
         "n_scenarios_tuning": objective.n_scenarios,
-        "gradient_sims": tu.gradient_sims(objective.mode, objective.n_scenarios),
+        "gradient_sims": tu.gradient_sims(
+            objective.mode, objective.n_scenarios, objective.space.dim
+        ),
         "n_held_out": opts.n_held_out,
         "held_out_seed": tu.HELD_OUT_SEED,
         "uncertainty": tu.robust_ranges(uncertainty=opts.uncertainty),
@@ -248,21 +259,32 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "reported on a disjoint held-out batch (default: nominal)",
     )  # fmt: skip
     parser.add_argument(
+        "--method", default=d.method, choices=METHODS,
+        help=f"tuning method (default {d.method}: CMA-ES with a line search along the exact "
+        "gradient injected into every population, the winner of flexjax tune-study; guided: "
+        "random search + the gradient line; gradient: the plain gradient, --optimizer)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--budget", type=options.count(16), default=None, metavar="SIMS",
+        help=f"simulations per method (default {d.budget}; with --surface all "
+        f"{tune_surfaces.DEFAULT_BUDGET} per surface); a gradient is charged its measured "
+        "wall clock (tuning/_cost.py)",
+    )  # fmt: skip
+    parser.add_argument(
         "--iters", type=options.count(1), default=None, metavar="N",
-        help=f"gradient iterations (default {d.iters}; with --surface all "
-        f"{tune_surfaces.DEFAULT_ITERS} per surface)",
+        help="--method gradient: iterations (default: as many as the budget pays for)",
     )  # fmt: skip
     parser.add_argument(
         "--surface", default=d.surface,
-        help=f"sliding surface (default {d.surface}), or all: the gradient method alone (no "
-        "baselines) tunes each of the four surfaces with the same settings, a short run by "
-        f"default ({tune_surfaces.DEFAULT_ITERS} iterations each), and prints Table III with "
+        help=f"sliding surface (default {d.surface}), or all: --method alone (no baselines) "
+        "tunes each of the four surfaces with the same settings, a short run by default "
+        f"({tune_surfaces.DEFAULT_BUDGET} simulations each), and prints Table III with "
         "Table II's, the tuned and the paper's numbers (table3_tuned.json/.csv, "
         "params_<surface>.json)",
     )  # fmt: skip
     parser.add_argument(
         "--optimizer", default=d.optimizer, choices=tu.OPTIMIZERS,
-        help="adam (clipped, default) or lbfgs (zoom line search)",
+        help="--method gradient: adam (clipped, default) or lbfgs (zoom line search)",
     )  # fmt: skip
     parser.add_argument(
         "--smoothing", action="store_true",
@@ -321,9 +343,9 @@ def _add_tuning_arguments(group, d: Options) -> None:
         help=f"held-out scenarios (default {d.n_held_out})",
     )  # fmt: skip
     group.add_argument(
-        "--history", type=options.history, default=-1, metavar="N|full",
-        help=f"GL history while tuning (default {TUNING_HISTORY}; full for "
-        "pi_lambda_d_mu); reported numbers always use full memory",
+        "--history", type=options.history, default=None, metavar="N|full",
+        help="GL history while tuning (default full: full memory in O(1) per step, "
+        "fractional='soe'); reported numbers always use full memory",
     )  # fmt: skip
     group.add_argument(
         "--rmsv-cap", type=options.positive, default=None, metavar="V",
@@ -347,9 +369,9 @@ def options_from_args(args: argparse.Namespace) -> Options:
         for f in dataclasses.fields(Options)
         if f.name != "progress"
     }
-    if values["iters"] is None:
+    if values["budget"] is None:
         every = values["surface"] == tune_surfaces.ALL
-        values["iters"] = tune_surfaces.DEFAULT_ITERS if every else Options.iters
+        values["budget"] = tune_surfaces.DEFAULT_BUDGET if every else Options.budget
     return Options(**{**values, "extras": tuple(args.extras)}, progress=not args.quiet)
 
 

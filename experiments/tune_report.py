@@ -16,7 +16,7 @@ from .style import RAD2DEG, STYLE, save_figure
 METHODS = ("paper", "tuned", "cmaes", "random")
 METHOD_TEXT = {
     "paper": "Table II",
-    "tuned": "gradient-tuned",
+    "tuned": "tuned",
     "cmaes": "CMA-ES",
     "random": "random search",
 }
@@ -35,8 +35,8 @@ def format_table(results: dict) -> str:
     n_held = results["held_out"]["paper"]["n"]
     lines = [
         f"flexjax tune: {run['mode']}, {fj.get_surface(run['surface']).label}, "
-        f"{run['optimizer']} ({results['tuned_run']['iterations']} iterations, "
-        f"{results['tuned_run']['stopped']}), tuned on "
+        f"{results['tuned_run']['label']} ({results['tuned_run']['steps']} steps, "
+        f"{results['tuned_run']['gradients']} gradients, {run['budget']} sims), tuned on "
         f"{run['n_scenarios_tuning']} scenario(s)"
         f"{', smoothed model' if run['smoothing'] else ''}, GL history "
         f"{run['tuning_history_length'] or 'full'}; evaluated on the {run['evaluation']}",
@@ -47,11 +47,12 @@ def format_table(results: dict) -> str:
         f"{'J':>13} {'RMSE':>13} {'RMSV':>13} | {'div':>3} {'reg':>4} "
         f"{'J(T/4)':>7} {'sims':>6} {'wall':>6}",
     ]
+    text = {**METHOD_TEXT, "tuned": results["tuned_run"]["label"]}
     for m in METHODS:
         r, h, s = results[m], results["held_out"][m], results["step_check"][m]
         wall = results["wall_s"].get(m)
         lines.append(
-            f"{METHOD_TEXT[m]:15} {_f(r['J'])} {_f(r['rmse'])} {_f(r['rmsv_V'])} "
+            f"{text[m]:15} {_f(r['J'])} {_f(r['rmse'])} {_f(r['rmsv_V'])} "
             f"{_f(r['e_p_deg'])} {_f(r['e_f_N'])} | "
             f"{_f(h['J'], 6, 3)}/{_f(h['J_worst'], 6, 3)} "
             f"{_f(h['rmse'], 6, 3)}/{_f(h['rmse_worst'], 6, 3)} "
@@ -61,14 +62,14 @@ def format_table(results: dict) -> str:
         )
     lines.append(
         "div: diverged held-out scenarios; reg: held-out share regulating within 2 % of F_d; "
-        "J(T/4): nominal J at step T/4; sims: simulations charged (a forward-mode gradient = "
-        f"{results['run']['gradient_sims'] // results['run']['n_scenarios_tuning']} sims per "
-        "scenario); wall: search time, compile included, summed over resumed runs"
+        f"J(T/4): nominal J at step T/4; sims: simulations charged (a {run['gradient_mode']}-mode "
+        f"gradient = {results['run']['gradient_sims']} sims, its measured wall clock); wall: "
+        "search time, compile included, summed over resumed runs"
     )
     if "training" in results:
         lines.append(
             "training batch, mean J: "
-            + ", ".join(f"{METHOD_TEXT[m]} {results['training'][m]['J']:.4f}" for m in METHODS)
+            + ", ".join(f"{text[m]} {results['training'][m]['J']:.4f}" for m in METHODS)
         )
     tuned = results["tuned"]["params"]
     lines.append("tuned: " + ", ".join(f"{k} = {v:.4g}" for k, v in tuned.items()))
@@ -85,7 +86,8 @@ def plot_convergence(results: dict, out: Path) -> Path:
             if not points:
                 continue
             sims, best = np.asarray(points, dtype=float).T
-            ax.step(sims, best, where="post", color=METHOD_COLOR[method], label=METHOD_TEXT[method])
+            label = results["tuned_run"]["label"] if method == "tuned" else METHOD_TEXT[method]
+            ax.step(sims, best, where="post", color=METHOD_COLOR[method], label=label)
         ax.axhline(
             results["tuning_objective_J"]["paper"], color="0.5", ls=":", lw=1.0, label="Table II"
         )

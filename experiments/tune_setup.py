@@ -14,6 +14,7 @@ import io
 import os
 from collections.abc import Mapping, Sequence
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
@@ -22,13 +23,68 @@ import tuning as tu
 
 from . import options
 
+METHODS = ("gradient-cma-es", "guided", "gradient")  # what tune runs; the first is the default
+DEFAULT_METHOD = METHODS[0]  # the tuning study's winner (docs/tuning.md)
+METHOD_TEXT = {
+    "gradient-cma-es": "gradient CMA-ES",
+    "guided": "guided search",
+    "gradient": "gradient",
+}
+
 
 def configs(surface: str, history_length: int | None, smoothing: bool) -> tuple:
-    """(the exact Config results are reported on: full memory; the tuning Config: GL history
-    ``history_length``, the smoothed model with ``smoothing``) of ``surface``."""
+    """(the exact Config results are reported on: full memory; the tuning Config: full memory
+    in O(1) per step (``fractional="soe"``) or a GL history of ``history_length`` samples,
+    the smoothed model with ``smoothing``) of ``surface``."""
     exact = options.make_config(surface)
     config = options.make_config(surface, history_length=history_length)
+    if history_length is None:
+        config = config.replace(fractional="soe")
     return exact, tu.smoothed(config) if smoothing else config
+
+
+class Tuned(NamedTuple):
+    """What one tuning run found, whichever method ran it."""
+
+    z: object
+    J: float
+    n_sims: int
+    history: list
+    wall_s: float
+    n_steps: int  # gradient iterations, or populations
+    n_gradients: int
+    stopped: str
+    method: str
+
+
+def method_of(opts, objective: tu.Objective):
+    """The method of ``opts.method`` (``tune``'s Options): a ``tuning.search`` method, or the
+    ``tuning.Settings`` of the plain gradient (``--optimizer``; iterations: ``--iters``, else
+    as many as the budget pays for)."""
+    if opts.method == "gradient-cma-es":
+        lines = max(1, opts.popsize // 4)  # 4 of 16, as in the tuning study
+        return tu.GradientCMAES(popsize=opts.popsize, n_line=lines, seed=opts.seed)
+    if opts.method == "guided":
+        return tu.GuidedSearch(popsize=opts.popsize, n_line=opts.popsize // 2, seed=opts.seed)
+    per = tu.gradient_sims(objective.mode, objective.n_scenarios, objective.space.dim)
+    iters = opts.iters if opts.iters is not None else max(opts.budget // per, 1)
+    return tu.Settings(optimizer=opts.optimizer, iters=iters, learning_rate=opts.learning_rate)
+
+
+def run_method(opts, objective: tu.Objective, z0, checkpoint: Path, label: str) -> Tuned:
+    """Tune with ``opts.method`` from ``z0`` (checkpointed; ``opts.resume`` continues)."""
+    method = method_of(opts, objective)
+    start = dict(checkpoint=checkpoint, resume=opts.resume, progress=opts.progress)
+    if isinstance(method, tu.Settings):
+        r = tu.optimize(objective, z0, method, label=label, **start)
+        return Tuned(r.z, r.J, r.n_sims, r.history, r.wall_s, r.n_iters, r.n_iters, r.stopped,
+                     opts.method)  # fmt: skip
+    r = tu.search(objective, z0, opts.budget, method, **start)
+    grads = (r.n_sims - len(r.history) * method.popsize * objective.n_scenarios) // max(
+        tu.gradient_sims(objective.mode, objective.n_scenarios, objective.space.dim), 1
+    )
+    return Tuned(r.z, r.J, r.n_sims, r.history, r.wall_s, len(r.history), int(grads), "budget",
+                 opts.method)  # fmt: skip
 
 
 def objective_of(opts, space: tu.Space, base: fj.Params, config: fj.Config) -> tu.Objective:
@@ -42,18 +98,24 @@ def objective_of(opts, space: tu.Space, base: fj.Params, config: fj.Config) -> t
     return tu.Objective(space, config, params, aggregation=opts.aggregation, rmsv_cap=opts.rmsv_cap)
 
 
-def settings_record(opts, settings: tu.Settings) -> dict:
+def settings_record(opts, method) -> dict:
     """How ``opts`` (the Options of ``flexjax tune``) tunes: the first keys of a run's record."""
-    return {
+    record = {
         "mode": opts.mode,
         "surface": opts.surface,
-        "optimizer": opts.optimizer,
-        "iterations": opts.iters,
-        "learning_rate": opts.learning_rate,
-        "schedule": settings.schedule,
+        "method": opts.method,
+        "budget": opts.budget,
         "seed": opts.seed,
         "smoothing": opts.smoothing,
     }
+    if isinstance(method, tu.Settings):
+        record.update(
+            optimizer=opts.optimizer, iterations=method.iters,
+            learning_rate=opts.learning_rate, schedule=method.schedule,
+        )  # fmt: skip
+    else:
+        record["settings"] = {k: v for k, v in vars(method).items() if not k.startswith("_")}
+    return record
 
 
 def tuned_params(space: tu.Space, z, base: fj.Params) -> fj.Params:

@@ -1,12 +1,12 @@
-"""``flexjax tune --surface all``: the gradient method of ``flexjax tune`` (Adam unless
-``--optimizer``) tunes each of the four sliding surfaces with the same settings, and Table III
+"""``flexjax tune --surface all``: the method of ``flexjax tune`` (``--method``, default the
+gradient CMA-ES) tunes each of the four sliding surfaces with the same settings, and Table III
 is printed with, per surface, the metrics of Table II's gains, of the tuned gains and the
 paper's numbers side by side (nominal scenario, exact model, full memory).
 
 Each surface tunes the gains it has (:data:`TUNABLES`): PD and PID have no fractional order,
 hence no mu; PID and PI^lambda D^mu add S_i, PI^lambda D^mu also lambda (``--extras`` adds
 more). The baselines do not run (they compare methods on one surface: ``flexjax tune
---surface S``), and the default run is short (:data:`DEFAULT_ITERS` iterations per surface).
+--surface S``), and the default run is short (:data:`DEFAULT_BUDGET` simulations per surface).
 Writes into ``--out-dir`` (default ``results/tune/<mode>_all``): ``table3_tuned.json`` and
 ``table3_tuned.csv`` (one row per surface), ``params_<surface>.json`` (the tuned gains and the
 exact Config they are reported on, for ``--params`` of the other commands) and
@@ -28,8 +28,10 @@ from . import options
 from .common import METRIC_KEYS, PAPER_TABLE3, enable_x64, metrics_dict, surface_text
 from .tune_setup import (
     configs,
+    method_of,
     objective_of,
     params_data,
+    run_method,
     settings_record,
     tuned_params,
     write_csv,
@@ -37,7 +39,7 @@ from .tune_setup import (
 )
 
 ALL = "all"  # the --surface value that tunes every surface
-DEFAULT_ITERS = 25  # gradient iterations per surface unless --iters
+DEFAULT_BUDGET = 512  # simulations per surface unless --budget
 TUNABLES = {
     "pd": ("S_p", "S_d", "k_s", "k_st", "L"),
     "pid": ("S_p", "S_d", "k_s", "k_st", "L", "S_i"),
@@ -98,20 +100,16 @@ def run_surfaces(opts) -> dict:
     directory = opts.directory()
     check_directory(directory)
     base = fj.preset("paper")
-    settings = tu.Settings(
-        optimizer=opts.optimizer, iters=opts.iters, learning_rate=opts.learning_rate
-    )
     plans = {surface: plan(opts, surface, base) for surface in TUNABLES}
+    methods = {surface: method_of(opts, p.objective) for surface, p in plans.items()}
     if opts.resume:
         for surface, p in plans.items():
-            tu.check_checkpoint(checkpoint(directory, surface), p.objective, p.z0, settings)
+            path = checkpoint(directory, surface)
+            tu.check_checkpoint(path, p.objective, p.z0, methods[surface])
     directory.mkdir(parents=True, exist_ok=True)
     rows, tuned = [], {}
     for surface, p in plans.items():
-        result = tu.optimize(
-            p.objective, p.z0, settings, checkpoint=checkpoint(directory, surface),
-            resume=opts.resume, progress=opts.progress, label=f"tune {surface}",
-        )  # fmt: skip
+        result = run_method(opts, p.objective, p.z0, checkpoint(directory, surface), surface)
         params = tuned_params(p.space, result.z, base)
         path = write_params(directory / f"params_{surface}.json", params, p.exact)
         loaded = fj.params_from_dict(params_data(params, p.exact)["params"])  # the file's
@@ -124,7 +122,7 @@ def run_surfaces(opts) -> dict:
             "stopped": result.stopped,
             "params_file": str(path),
         }
-    data = {"run": run_record(opts, settings), "rows": rows, "tuned": tuned}
+    data = {"run": run_record(opts, methods["pd_mu"]), "rows": rows, "tuned": tuned}
     data["params_files"] = {surface: t["params_file"] for surface, t in tuned.items()}
     fj.write_json_atomic(directory / f"{TABLE}.json", data)
     write_csv(directory / f"{TABLE}.csv", rows)
@@ -136,7 +134,7 @@ def evaluate(params: fj.Params, config: fj.Config) -> dict:
     return metrics_dict(fj.simulate(params, config, series=False).metrics, METRIC_KEYS)
 
 
-def table_row(surface: str, metrics: dict, result: tu.TuneResult) -> dict:
+def table_row(surface: str, metrics: dict, result) -> dict:
     """One flat row (JSON and CSV): per metric Table II's, the tuned and the paper's value,
     J = RMSE + RMSV, the tuned run's status, iterations, simulations and wall time."""
     sources = {**metrics, "paper": PAPER_TABLE3.get(surface, {})}
@@ -146,15 +144,14 @@ def table_row(surface: str, metrics: dict, result: tu.TuneResult) -> dict:
     for s in ("table2", "tuned"):
         row[f"J_{s}"] = metrics[s]["rmse"] + metrics[s]["rmsv_V"]
     row["status_tuned"] = metrics["tuned"]["status"]
-    row.update(iterations=result.n_iters, n_sims=result.n_sims, wall_s=result.wall_s)
+    row.update(steps=result.n_steps, n_sims=result.n_sims, wall_s=result.wall_s)
     return row
 
 
-def run_record(opts, settings: tu.Settings) -> dict:
+def run_record(opts, method) -> dict:
     """The settings every surface was tuned with (``table3_tuned.json``'s ``run``)."""
     return {
-        **settings_record(opts, settings),
-        "method": "gradient",
+        **settings_record(opts, method),
         "extras": list(opts.extras),
         "rmsv_cap": opts.rmsv_cap,
         "n_train": opts.n_train if opts.mode == "robust" else None,
@@ -172,15 +169,15 @@ def format_table(data: dict) -> str:
     run = data["run"]
     block = len(SOURCES) * 8 - 1
     lines = [
-        f"flexjax tune --surface all: {run['mode']}, {run['optimizer']} "
-        f"({run['iterations']} iterations per surface)"
+        f"flexjax tune --surface all: {run['mode']}, {run['method']} "
+        f"({run['budget']} simulations per surface)"
         f"{', smoothed model' if run['smoothing'] else ''}; evaluated on the "
         f"{run['evaluation']}",
         "Table III: Table II's gains (II), the tuned gains and the paper's numbers; e_p in "
         "deg, e_f in N, RMSE = e_p + e_f, RMSV in V, J = RMSE + RMSV",
         "",
         f"{'surface':<16}" + "".join(f"{title:^{block}} | " for _, title in METRICS)
-        + f"{'J':^15} | {'it':>4} {'sims':>5}",
+        + f"{'J':^15} | {'steps':>5} {'sims':>5}",
         f"{'':<16}" + f"{' '.join(f'{SOURCE_TEXT[s]:>7}' for s in SOURCES)} | " * len(METRICS)
         + f"{'II':>7} {'tuned':>7} |",
     ]  # fmt: skip
@@ -190,12 +187,12 @@ def format_table(data: dict) -> str:
         )
         lines.append(
             f"{surface_text(row['surface']):<16}{cells}{_cell(row['J_table2'])} "
-            f"{_cell(row['J_tuned'])} | {row['iterations']:>4} {row['n_sims']:>5}"
+            f"{_cell(row['J_tuned'])} | {row['steps']:>5} {row['n_sims']:>5}"
             + ("" if row["status_tuned"] == "ok" else f"  {row['status_tuned']}")
         )
     lines.append(
         "The paper's RMSV (2.04-2.08 V) is out of reach in SI units (flexjax table3); "
-        "it: gradient iterations, sims: simulations charged."
+        "steps: iterations or populations, sims: simulations charged."
     )
     for surface, tuned in data["tuned"].items():
         values = ", ".join(f"{k} = {v:.4g}" for k, v in tuned["values"].items())

@@ -3,6 +3,7 @@ impedance control of a single-link flexible arm (the closed loop of Fig. 3)."""
 
 from ._batch import BatchProgram as BatchProgram
 from ._batch import batch_axes as batch_axes
+from ._batch import batch_size as batch_size
 from ._batch import compile_batch as compile_batch
 from ._batch import simulate_batch as simulate_batch
 from ._batch import simulate_vmap as simulate_vmap

@@ -75,6 +75,15 @@ def batch_axes(params: Params):
     return jax.tree_util.tree_unflatten(treedef, [a for a in axes]), tuple(axes), size
 
 
+def batch_size(params: Params) -> int | None:
+    """The number of scenarios of a batch (see :func:`batch_axes`), or None when ``params``
+    is one scenario (no leaf batched). Raises ``ValueError`` like :func:`batch_axes`."""
+    cores = core_ndims(params)
+    if all(jnp.ndim(leaf) == core for leaf, core in zip(jax.tree.leaves(params), cores)):
+        return None
+    return batch_axes(params)[2]
+
+
 @functools.lru_cache(maxsize=64)
 def _compiled(axes_key, treedef, config: Config, series: bool, zeros: tuple[str, ...] = ()):
     axes = jax.tree_util.tree_unflatten(treedef, list(axes_key))

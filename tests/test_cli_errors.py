@@ -153,7 +153,10 @@ tune --popsize 1
 tune --n-held-out 0
 tune --n-train 0
 tune --iters 0
+tune --budget 8
 tune --seed -1
+tune-study --json s.json --seeds 0
+tune-study --json s.json --budget-scale 0
 robustness --chunk-size 0
 robustness --chunk-size -3
 robustness --n 0

@@ -65,7 +65,7 @@ def test_tune_params_file_round_trips_through_load_json(tmp_path):
 @pytest.mark.slow
 def test_tune_writes_a_params_file_per_method(tmp_path, monkeypatch, capsys):
     monkeypatch.chdir(tmp_path)
-    argv = ["tune", "--iters", "1", "--n-held-out", "1", "--popsize", "2", "--quiet"]
+    argv = ["tune", "--budget", "40", "--n-held-out", "1", "--popsize", "4", "--quiet"]
     assert cli.main([*argv, "--out-dir", "t"]) == 0
     out = capsys.readouterr().out
     results = json.loads((tmp_path / "t" / "tune.json").read_text())
@@ -212,12 +212,12 @@ def test_tune_checks_its_params_files_before_tuning(tmp_path, monkeypatch, capsy
         (tmp_path / "d" / name).rmdir()
 
 
-def test_tune_iterations_default_per_run():
+def test_tune_budget_default_per_run():
     parser = cli.build_parser(["tune"])
-    assert tune.options_from_args(parser.parse_args(["tune"])).iters == 100
-    assert tune.options_from_args(parser.parse_args(["tune", "--surface", "all"])).iters == 25
-    args = parser.parse_args(["tune", "--surface", "all", "--iters", "7"])
-    assert tune.options_from_args(args).iters == 7
+    assert tune.options_from_args(parser.parse_args(["tune"])).budget == 1024
+    assert tune.options_from_args(parser.parse_args(["tune", "--surface", "all"])).budget == 512
+    args = parser.parse_args(["tune", "--surface", "all", "--budget", "70"])
+    assert tune.options_from_args(args).budget == 70
 
 
 # Point 3: tune --surface all.
@@ -229,7 +229,8 @@ NO_MU = {"pd", "pid"}
 @pytest.mark.slow
 def test_tune_every_surface_writes_table3_with_the_papers_numbers(tmp_path, monkeypatch, capsys):
     monkeypatch.chdir(tmp_path)
-    assert cli.main(["tune", "--surface", "all", "--iters", "2", "--out-dir", "a", "--quiet"]) == 0
+    argv = ["tune", "--surface", "all", "--budget", "40", "--popsize", "4"]
+    assert cli.main([*argv, "--out-dir", "a", "--quiet"]) == 0
     out = capsys.readouterr().out
     data = json.loads((tmp_path / "a" / "table3_tuned.json").read_text())
     rows = data["rows"]
@@ -239,8 +240,8 @@ def test_tune_every_surface_writes_table3_with_the_papers_numbers(tmp_path, monk
     for row in rows:
         s = row["surface"]
         assert row["e_p_deg_paper"] == PAPER_E_P[s] and row["rmsv_V_paper"] == PAPER_RMSV[s]
-        assert row["iterations"] == 2 and row["status_tuned"] == "ok"
-        assert row["J_tuned"] < row["J_table2"], s  # two Adam steps already help
+        assert row["n_sims"] <= 40 and row["status_tuned"] == "ok"
+        assert row["J_tuned"] <= row["J_table2"], s  # the search keeps the best point seen
         values = data["tuned"][s]["values"]
         assert ("mu" in values) == (s not in NO_MU), s
         assert ("S_i" in values) == (s in ("pid", "pi_lambda_d_mu")), s

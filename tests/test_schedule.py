@@ -174,3 +174,12 @@ def test_shapes_name_knots_and_scenarios():
         fj.simulate(batched)
     with pytest.raises(ValueError, match=r"no batched parameter"):
         fj.simulate_vmap(base.replace(gains=s))
+
+
+def test_batch_size_tells_one_scenario_from_a_batch():
+    base = fj.preset("paper")
+    s = fj.Schedule.over_time((0.0, 1.0), S_p=[5.0, 6.0])
+    assert fj.batch_size(base) is None
+    assert fj.batch_size(base.replace(gains=s)) is None  # (K,) knots: one scenario
+    assert fj.batch_size(base.replace(gains=s.replace(S_p=np.ones((3, 2))))) == 3
+    assert fj.batch_size(base.replace(plant=base.plant.replace(m=[0.1, 0.2]))) == 2

@@ -12,9 +12,13 @@ Built on flexjax's public API only. The pieces, one per module:
   checkpoints and bitwise resume.
 - :func:`search` with :class:`CMAES` or :class:`RandomSearch` (``_baselines.py``): baselines
   at an equal budget.
-- ``_cost.py``: the cost model (simulations per gradient), ``_scenarios.py``: training and
-  held-out batches, ``_evaluate.py``: reports and the T/2, T/4 check, ``_checkpoint.py``:
-  atomic, fingerprinted checkpoints (a corrupt or foreign one is refused, naming the file).
+- :class:`GuidedSearch` (``_guided.py``): random search with a line search along the exact
+  gradient in every population; ``use_gradient=False`` is its ablation.
+- ``_study.py``: the tuning study's problems and methods (``flexjax tune-study``).
+- ``_cost.py``: the measured cost model (simulations per gradient, the cheaper mode),
+  ``_scenarios.py``: training and held-out batches, ``_evaluate.py``: reports and the T/2,
+  T/4 check, ``_checkpoint.py``: atomic, fingerprinted checkpoints (a corrupt or foreign
+  one is refused, naming the file).
 """
 
 from ._baselines import CMAES as CMAES
@@ -26,12 +30,17 @@ from ._checkpoint import load_checkpoint as load_checkpoint
 from ._checkpoint import run_fingerprint as run_fingerprint
 from ._checkpoint import save_checkpoint as save_checkpoint
 from ._cost import GRADIENT_COST as GRADIENT_COST
+from ._cost import GRADIENT_MODES as GRADIENT_MODES
+from ._cost import choose_mode as choose_mode
+from ._cost import gradient_seconds as gradient_seconds
 from ._cost import gradient_sims as gradient_sims
 from ._cost import measure_cost as measure_cost
 from ._cost import value_sims as value_sims
 from ._evaluate import evaluate as evaluate
 from ._evaluate import series_of as series_of
 from ._evaluate import step_check as step_check
+from ._gradient_cma import GradientCMAES as GradientCMAES
+from ._guided import GuidedSearch as GuidedSearch
 from ._objective import AGGREGATIONS as AGGREGATIONS
 from ._objective import SMOOTHING as SMOOTHING
 from ._objective import Objective as Objective
@@ -53,3 +62,15 @@ from ._space import EXTRA_NAMES as EXTRA_NAMES
 from ._space import MAX_LT as MAX_LT
 from ._space import Bound as Bound
 from ._space import Space as Space
+from ._study import METHODS as METHODS
+from ._study import PROBLEMS as PROBLEMS
+from ._study import REPORT_CONFIG as REPORT_CONFIG
+from ._study import STUDY_METHODS as STUDY_METHODS
+from ._study import SWEEP as SWEEP
+from ._study import TUNING_CONFIG as TUNING_CONFIG
+from ._study import USES_GRADIENT as USES_GRADIENT
+from ._study import Problem as Problem
+from ._study import problem as problem
+from ._study import problem_names as problem_names
+from ._study import run_method as run_method
+from ._study import summarize_problem as summarize_problem

@@ -192,7 +192,8 @@ def search(
         objective: J, evaluated one population per batched call.
         z0: start, shape (d,) (e.g. Table II: ``space.from_params(fj.preset())``).
         budget: simulations allowed; the run stops before a population would exceed it.
-        method: :class:`CMAES` or :class:`RandomSearch` (its settings).
+        method: :class:`CMAES`, :class:`RandomSearch` or ``GuidedSearch`` (its settings); a
+            method with ``prepare`` also takes gradients, charged ``gradient_sims``.
         checkpoint: NPZ path written atomically after every population.
         resume: continue from ``checkpoint`` if it exists; a corrupt file or another
             search's (other method settings, objective, start or budget) raises ``ValueError``
@@ -201,6 +202,7 @@ def search(
     """
     z0 = np.asarray(z0, dtype=np.float64)
     cost = method.popsize * objective.n_scenarios
+    gradient = hasattr(method, "prepare")  # a method that also takes gradients
     key = run_fingerprint(objective, z0, method)
     if checkpoint is not None:
         fj.check_checkpoint(checkpoint, what="checkpoint")
@@ -213,7 +215,15 @@ def search(
     with fj.Progress(max(budget // cost, 1), method.label, enabled=progress) as bar:
         if checkpoint is not None:
             bar.update(len(history), "(from checkpoint)" if history else "")
-        while n_sims + cost <= budget:
+        while True:
+            extra = method.gradient_sims(state, objective, best_z) if gradient else 0
+            if n_sims + cost + extra > budget:
+                break
+            if extra:
+                state, value = method.prepare(state, objective, best_z)
+                n_sims += extra
+                if value < best_J:
+                    best_J = value
             Z = method.ask(state, best_z, first=not history)
             values, aux = _population(objective, Z)
             i = int(np.argmin(values))
@@ -223,6 +233,7 @@ def search(
             if improved:
                 best_J, best_z = float(values[i]), Z[i].copy()
             history.append(_row(n_sims, values, aux, best_J, i))
+            history[-1]["wall_s"] = wall0 + time.perf_counter() - start
             if checkpoint is not None:
                 save_checkpoint(
                     checkpoint,

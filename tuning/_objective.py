@@ -218,7 +218,10 @@ class Objective:
         P, n = Z.shape[0], _n_scenarios(params)
         leaves, treedef = jax.tree_util.tree_flatten(params)
         axes_key = fj.batch_axes(params)[1] if _batched(params) else (None,) * len(leaves)
-        tiled = [jnp.tile(leaf, P) if ax == 0 else leaf for leaf, ax in zip(leaves, axes_key)]
+        tiled = [
+            jnp.tile(leaf, (P,) + (1,) * (jnp.ndim(leaf) - 1)) if ax == 0 else leaf
+            for leaf, ax in zip(leaves, axes_key)
+        ]
         tuned = self.space.apply(
             jnp.repeat(Z, n, axis=0), jax.tree_util.tree_unflatten(treedef, tiled)
         )
@@ -226,6 +229,17 @@ class Objective:
         costs = self._cost(m)
         m = jax.tree.map(lambda a: a.reshape(P, n), m)
         return jax.vmap(self._finish)(costs.reshape(P, n), m)[0::2]
+
+    def gradients(self, Z, params: fj.Params | None = None):
+        """(J (P,), dJ/dz (P, d)) at every row of ``Z`` (P, d), in ONE call (vmap of
+        :meth:`value_and_grad`: the scan's per-step latency is paid once for all P)."""
+        params = self.params if params is None else params
+
+        def one(z):
+            value, grad, _ = self.value_and_grad(z, params)
+            return value, grad
+
+        return jax.vmap(one)(jnp.asarray(Z))
 
     # -- compiled entry points --------------------------------------------------------------
     def static_key(self) -> tuple:
@@ -258,12 +272,12 @@ class Objective:
 
 
 def _batched(params) -> bool:
-    """True if some leaf of ``params`` is a 1-D batch (flexjax.batch_axes needs one)."""
-    return any(jnp.ndim(leaf) == 1 for leaf in jax.tree.leaves(params))
+    """True if ``params`` is a batch of scenarios (flexjax.batch_size)."""
+    return fj.batch_size(params) is not None
 
 
 def _n_scenarios(params) -> int:
-    return fj.batch_axes(params)[2] if _batched(params) else 1
+    return fj.batch_size(params) or 1
 
 
 class Jitted:
@@ -271,7 +285,7 @@ class Jitted:
     counter per entry point."""
 
     def __init__(self, objective: Objective):
-        self.traces = {"value": 0, "value_and_grad": 0, "population": 0}
+        self.traces = {"value": 0, "value_and_grad": 0, "population": 0, "gradients": 0}
 
         def counted(name):
             fn = getattr(objective, name)
@@ -285,6 +299,7 @@ class Jitted:
         self.value = counted("value")
         self.value_and_grad = counted("value_and_grad")
         self.population = counted("population")
+        self.gradients = counted("gradients")
 
 
 _SHARED: dict = {}
@@ -307,6 +322,7 @@ class BoundJitted:
         self.value = functools.partial(shared.value, params=params)
         self.value_and_grad = functools.partial(shared.value_and_grad, params=params)
         self.population = functools.partial(shared.population, params=params)
+        self.gradients = functools.partial(shared.gradients, params=params)
 
     @property
     def traces(self) -> dict:

@@ -72,6 +72,7 @@ class Bound:
     low: float
     high: float
     scale: str  # "log" or "linear"
+    knot: int | None = None  # knot index of a scheduled gain (None: a constant value)
 
     def value(self, z):
         """The value for unconstrained ``z`` (any real, array or scalar; differentiable)."""
@@ -107,6 +108,9 @@ class Space:
     """
 
     bounds: tuple
+    knots: int = 1  # K > 1 (or ``schedule``): the gains are a flexjax.Schedule of K knots
+    horizon: float = 10.0  # the knots are evenly spaced over [0, horizon] s
+    schedule: bool = False
 
     @classmethod
     def create(
@@ -118,6 +122,8 @@ class Space:
         max_LT: float = MAX_LT,
         tie_L: bool = True,
         boxes: dict | None = None,
+        knots: int | None = None,
+        horizon: float = 10.0,
     ) -> Space:
         """A space of ``names`` + ``extras``.
 
@@ -128,7 +134,16 @@ class Space:
             max_LT: upper bound of dp/dsigma * T (default 0.5; must be < 2, the Euler limit).
             tie_L: "L" sets dp/dsigma of both phases; False tunes L_free and L_contact apart.
             boxes: ``{name: (low, high)}`` to override default boxes.
+            knots: schedule the gains (``flexjax.Schedule``): every gain tunable at K knots
+                evenly spaced over [0, ``horizon``] s, each knot in the same box (so every
+                instant is, the schedule interpolating between knots); coordinates are named
+                ``S_p[0]``, ..., ``S_p[K-1]``. None: constant gains. Impedance tunables
+                stay constant.
         """
+        if knots is not None and not (isinstance(knots, int) and knots >= 1):
+            raise ValueError(f"knots = {knots!r}; allowed: an integer >= 1 or None")
+        if not (math.isfinite(horizon) and horizon > 0):
+            raise ValueError(f"horizon = {horizon!r}; allowed: a finite time > 0 s")
         if not 0 < max_LT < 2:
             raise ValueError(
                 f"max_LT = {max_LT!r}; allowed: 0 < max_LT < 2 (the observer's Euler step "
@@ -155,10 +170,16 @@ class Space:
             if scale == "log" and low <= 0:
                 raise ValueError(f"log box of {name} needs low > 0, got {low!r}")
             _check_box(name, low, high, max_LT, dt)
-            bounds.append(Bound(name, group, fields, float(low), float(high), scale))
+            if knots is None or group != "gains":
+                bounds.append(Bound(name, group, fields, float(low), float(high), scale))
+                continue
+            for i in range(knots):
+                bounds.append(
+                    Bound(f"{name}[{i}]", group, fields, float(low), float(high), scale, i)
+                )
         if boxes:
             raise ValueError(f"boxes for {sorted(boxes)} that are not tunables {all_names}")
-        return cls(tuple(bounds))
+        return cls(tuple(bounds), knots or 1, float(horizon), knots is not None)
 
     @property
     def names(self) -> tuple:
@@ -182,14 +203,42 @@ class Space:
         return {k: float(v) for k, v in self.values(np.asarray(z, dtype=float)).items()}
 
     def apply(self, z, params: fj.Params) -> fj.Params:
-        """``params`` with the tunables set from ``z`` (traceable; ``(P, d)`` batches them)."""
+        """``params`` with the tunables set from ``z`` (traceable; ``(P, d)`` batches them).
+
+        A scheduled space replaces ``params.gains`` (constant ``Gains``) by a
+        ``flexjax.Schedule``: the tuned knots, the other gains constant at their values."""
         changes: dict = {}
+        knots: dict = {}
         for bound, value in zip(self.bounds, self.values(z).values()):
             for field in bound.fields:
-                changes.setdefault(bound.group, {})[field] = value
-        return params.replace(
-            **{g: getattr(params, g).replace(**fields) for g, fields in changes.items()}
-        )
+                if bound.knot is None:
+                    changes.setdefault(bound.group, {})[field] = value
+                else:
+                    knots.setdefault(field, {})[bound.knot] = value
+        groups = {g: getattr(params, g).replace(**fields) for g, fields in changes.items()}
+        if self.schedule:
+            gains = params.gains
+            if not isinstance(gains, fj.Gains):
+                raise ValueError(
+                    f"a scheduled Space tunes constant gains into a Schedule; params.gains = "
+                    f"{gains!r}; allowed: a flexjax.Gains"
+                )
+            filled = {}
+            for name in fj.Gains.field_names:
+                if name in knots:
+                    filled[name] = jnp.stack([knots[name][i] for i in range(self.knots)], -1)
+                else:
+                    base = jnp.asarray(getattr(gains, name))
+                    filled[name] = jnp.repeat(base[..., None], self.knots, axis=-1)
+            groups["gains"] = fj.Schedule(by="time", times=self.knot_times, **filled)
+        return params.replace(**groups)
+
+    @property
+    def knot_times(self) -> tuple:
+        """The knot times of a scheduled space (s)."""
+        if self.knots == 1:
+            return (0.0,)
+        return tuple(float(t) for t in np.linspace(0.0, self.horizon, self.knots))
 
     def from_params(self, params: fj.Params) -> np.ndarray:
         """The ``z`` of the tunables' values in ``params`` (e.g. Table II: ``fj.preset()``).
@@ -198,7 +247,11 @@ class Space:
         """
         z = []
         for b in self.bounds:
-            vals = [float(getattr(getattr(params, b.group), f)) for f in b.fields]
+            group = getattr(params, b.group)
+            if b.knot is not None and isinstance(group, fj.Schedule):
+                vals = [float(np.asarray(getattr(group, f))[b.knot]) for f in b.fields]
+            else:
+                vals = [float(getattr(group, f)) for f in b.fields]
             if len(set(vals)) > 1:
                 raise ValueError(f"{b.name} ties {b.fields} but they differ: {vals}")
             z.append(b.coordinate(vals[0]))
@@ -219,9 +272,12 @@ class Space:
     def describe(self) -> list[dict]:
         """The boxes as plain dicts (for JSON)."""
         return [
-            dict(name=b.name, fields=list(b.fields), low=b.low, high=b.high, scale=b.scale)
+            dict(
+                name=b.name, fields=list(b.fields), low=b.low, high=b.high, scale=b.scale,
+                **({} if b.knot is None else {"knot": b.knot, "time_s": self.knot_times[b.knot]}),
+            )
             for b in self.bounds
-        ]
+        ]  # fmt: skip
 
 
 def _check_box(name, low, high, max_LT, dt):

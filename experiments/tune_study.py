@@ -1,0 +1,188 @@
+"""The tuning study: ``flexjax tune-study --json PATH [--seeds N] [--problems ...]``.
+
+Runs every method of ``tuning.METHODS`` on every problem (``tuning/_study.py``) from Table II
+with the problem's budget, for seeds 0..N-1, then a reference run of the best method (lowest
+median J) with ``--reference-factor`` times the budget; J* (``reference_J``) is the best J
+any run reached. Writes ``PATH`` after every run (atomically; ``--resume`` skips the runs it
+holds, so an interrupted study loses nothing) and, beside it, ``<stem>_<problem>.png`` (best
+J - J* against wall clock and against simulations: median and min-max over seeds) and, with
+the sweep, ``<stem>_sweep.png`` (regret against d).
+
+JSON: ``{"problems": {NAME: {"dimension", "budget", "reference_J", "reference", "methods":
+{METHOD: {"uses_gradient", "runs": [{"seed", "J", "rmse", "rmsv_V", "sims", "wall_s",
+"trace": [[sims, wall_s, best tuning J], ...], "gains", ...}]}}, "summary"}}, "run": {...}}``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+import flexjax as fj
+import tuning as tu
+
+from . import options
+from .common import RESULTS_DIR, enable_x64
+from .tune_study_report import format_summary, plot_problem, plot_sweep
+
+DEFAULT_PROBLEMS = ("nominal_pd_mu", "scheduled_pd_mu", "robust_pd_mu")
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--json", default=str(RESULTS_DIR / "tune_study" / "study.json"),
+        help="results file, written after every run (default results/tune_study/study.json)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--seeds", type=options.count(1), default=5, help="seeds 0..N-1 (default 5)"
+    )
+    parser.add_argument(
+        "--problems", nargs="+", default=list(DEFAULT_PROBLEMS),
+        help=f"problems (default {' '.join(DEFAULT_PROBLEMS)}); 'sweep' = {' '.join(tu.SWEEP)}",
+    )  # fmt: skip
+    parser.add_argument(
+        "--methods",
+        nargs="+",
+        default=list(tu.STUDY_METHODS),
+        help=f"methods (default {' '.join(tu.STUDY_METHODS)}; also: guided)",
+    )
+    parser.add_argument(
+        "--budget-scale",
+        type=options.positive,
+        default=1.0,
+        help="multiply every problem's budget (default 1)",
+    )
+    parser.add_argument(
+        "--reference-factor", type=options.count(0), default=10,
+        help="budget factor of the reference run of the best method (default 10; 0: none)",
+    )  # fmt: skip
+    parser.add_argument("--resume", action="store_true", help="keep the runs PATH holds")
+    parser.add_argument("--no-progress", action="store_true", help="no progress lines")
+
+
+def _check(args) -> list[str]:
+    names = tu.problem_names(args.problems)
+    if args.seeds < 1:
+        raise ValueError(f"--seeds {args.seeds}; allowed: an integer >= 1")
+    bad = [m for m in args.methods if m not in tu.METHODS]
+    if bad:
+        raise ValueError(f"--methods {bad}; allowed: {list(tu.METHODS)}")
+    if not (math.isfinite(args.budget_scale) and args.budget_scale > 0):
+        raise ValueError(f"--budget-scale {args.budget_scale!r}; allowed: a number > 0")
+    if args.reference_factor < 0:
+        raise ValueError(f"--reference-factor {args.reference_factor}; allowed: >= 0")
+    fj.check_output_file(args.json, what="--json")
+    return names
+
+
+def _load(path: Path, resume: bool) -> dict:
+    if not (resume and path.exists()):
+        return {"problems": {}}
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise ValueError(
+            f"--json {path}: cannot resume from it ({exc}); allowed: a study file written by "
+            "flexjax tune-study, or no --resume"
+        ) from None
+    if not isinstance(data, dict) or not isinstance(data.get("problems"), dict):
+        raise ValueError(f"--json {path}: not a tune-study file; allowed: one of its files")
+    return data
+
+
+def _save(path: Path, data: dict) -> None:
+    fj.write_json_atomic(path, fj.json_ready(data))
+
+
+def run(args) -> int:
+    names = _check(args)
+    enable_x64()
+    path = Path(args.json)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    data = _load(path, args.resume)
+    data["run"] = {
+        "command": "flexjax tune-study " + " ".join(sys.argv[2:]),
+        "seeds": args.seeds,
+        "methods": list(args.methods),
+        "cost_model": tu.GRADIENT_COST,
+        "tuning_config": fj.config_to_dict(tu.TUNING_CONFIG),
+        "report_config": fj.config_to_dict(tu.REPORT_CONFIG),
+        "jax": __import__("jax").__version__,
+        "devices": [str(d) for d in __import__("jax").devices()],
+    }
+    start = time.perf_counter()
+    for name in names:
+        default = tu.problem(name).budget
+        prob = tu.problem(name, budget=max(int(round(default * args.budget_scale)), 16))
+        entry = data["problems"].get(name)
+        if entry is None or entry.get("budget", {}).get("sims") != prob.budget:
+            entry = {"methods": {}}
+        entry.update(
+            dimension=prob.dimension,
+            budget={"sims": prob.budget, "unit": "simulations of tuning/_cost.py"},
+            gradient_mode=prob.objective.mode,
+            n_scenarios=prob.objective.n_scenarios,
+        )
+        data["problems"][name] = entry
+        for method in args.methods:
+            slot = entry["methods"].setdefault(
+                method, {"uses_gradient": tu.USES_GRADIENT[method], "runs": []}
+            )
+            done = {r["seed"] for r in slot["runs"]}
+            for seed in range(args.seeds):
+                if seed in done:
+                    continue
+                if method == "adam" and slot["runs"]:  # deterministic: the same run
+                    slot["runs"].append({**slot["runs"][0], "seed": seed})
+                    continue
+                result = tu.run_method(prob, method, seed)
+                slot["runs"].append(result)
+                _save(path, data)
+                if not args.no_progress:
+                    print(
+                        f"[{time.perf_counter() - start:6.0f} s] {name} {method} seed {seed}: "
+                        f"J {result['J']:.5f} in {result['wall_s']:.1f} s, {result['sims']} sims",
+                        file=sys.stderr, flush=True,
+                    )  # fmt: skip
+        _reference(entry, prob, args, start)
+        entry["summary"] = tu.summarize_problem(entry)
+        _save(path, data)
+        plot_problem(entry, name, path.with_name(f"{path.stem}_{name}.png"))
+    if any(n in tu.SWEEP for n in data["problems"]):
+        plot_sweep(data, path.with_name(f"{path.stem}_sweep.png"))
+    data["run"]["wall_s"] = time.perf_counter() - start
+    _save(path, data)
+    print(format_summary(data))
+    print(f"wrote {path}")
+    return 0
+
+
+def _reference(entry: dict, prob, args, start) -> None:
+    """J*: the best J of every run and of a longer run of the best method."""
+    runs = {m: v["runs"] for m, v in entry["methods"].items() if v["runs"]}
+    best_method = min(runs, key=lambda m: np.median([r["J"] for r in runs[m]]))
+    reference = entry.get("reference")
+    budget = prob.budget * args.reference_factor
+    same = bool(reference) and (reference["method"], reference["sims_budget"]) == (
+        best_method,
+        budget,
+    )
+    if args.reference_factor and not same:
+        result = tu.run_method(prob, best_method, 0, budget=budget)
+        reference = {"method": best_method, "seed": 0, "sims_budget": budget, **result}
+        entry["reference"] = reference
+        if not args.no_progress:
+            print(
+                f"[{time.perf_counter() - start:6.0f} s] {prob.name} reference ({best_method}, "
+                f"{budget} sims): J {result['J']:.5f}", file=sys.stderr, flush=True,
+            )  # fmt: skip
+    values = [r["J"] for rs in runs.values() for r in rs]
+    if reference:
+        values.append(reference["J"])
+    entry["reference_J"] = float(min(values))

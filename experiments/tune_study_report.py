@@ -1,0 +1,133 @@
+"""Tables and figures of ``flexjax tune-study`` (from its JSON alone)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+import tuning as tu
+
+from .style import STYLE, save_figure
+
+FLOOR = 1e-5  # J - J* below this is drawn at it (log axis)
+COLORS = {
+    "adam": "tab:gray", "guided": "tab:orange", "gradient-cma-es": "tab:red",
+    "random": "tab:blue", "cma-es": "tab:green",
+}  # fmt: skip
+
+
+def format_summary(data: dict) -> str:
+    """One block per problem: median J (min-max), regret, regret at equal wall clock."""
+    lines = []
+    for name, entry in data["problems"].items():
+        summary = entry.get("summary")
+        if not summary:
+            continue
+        star = entry["reference_J"]
+        lines.append(
+            f"\n{name} (d = {entry['dimension']}, budget {entry['budget']['sims']} sims, "
+            f"{entry['gradient_mode']} mode; J* = {star:.5f}; equal wall clock "
+            f"{summary['equal_wall_s']:.1f} s)"
+        )
+        lines.append(
+            f"  {'method':16s} {'grad':>4s} {'median J':>9s} {'min':>8s} {'max':>8s} "
+            f"{'regret':>9s} {'at equal wall':>13s} {'wall s':>7s}"
+        )
+        for method, row in summary["methods"].items():
+            grad = "yes" if entry["methods"][method]["uses_gradient"] else "no"
+            at_equal = row["median_tuning_J_at_equal_wall"] - star
+            lines.append(
+                f"  {method:16s} {grad:>4s} {row['median_J']:9.5f} {row['min_J']:8.5f} "
+                f"{row['max_J']:8.5f} {row['regret']:9.5f} {at_equal:13.5f} "
+                f"{row['median_wall_s']:7.1f}"
+            )
+        held = {
+            m: [r["held_out"] for r in v["runs"] if "held_out" in r]
+            for m, v in entry["methods"].items()
+        }
+        if any(held.values()):
+            lines.append("  held-out (64 scenarios), median over seeds: mean J / worst J")
+            for method, rows in held.items():
+                if rows:
+                    mean = np.median([r["J_mean"] for r in rows])
+                    worst = np.median([r["J_worst"] for r in rows])
+                    lines.append(f"  {method:16s} {mean:9.4f} / {worst:8.4f}")
+    return "\n".join(lines)
+
+
+def _curves(runs: list, grid: np.ndarray, axis: int) -> np.ndarray:
+    """best J of every run on ``grid`` (axis 0: simulations, 1: seconds), (runs, grid)."""
+    out = np.full((len(runs), grid.size), np.nan)
+    for i, run in enumerate(runs):
+        trace = np.asarray(run["trace"], float)
+        if trace.size == 0:
+            continue
+        idx = np.searchsorted(trace[:, axis], grid, side="right") - 1
+        out[i] = np.where(idx >= 0, trace[np.clip(idx, 0, None), 2], np.nan)
+    return out
+
+
+def plot_problem(entry: dict, name: str, out: Path) -> Path:
+    """Best J - J* against wall clock and simulations: median line, min-max band."""
+    import matplotlib.pyplot as plt
+
+    star = entry["reference_J"]
+    with plt.rc_context(STYLE):
+        fig, axes = plt.subplots(1, 2, figsize=(7.2, 3.0), sharey=True)
+        for method, value in entry["methods"].items():
+            runs = value["runs"]
+            if not runs:
+                continue
+            color = COLORS.get(method)
+            style = "-" if value["uses_gradient"] else "--"
+            for ax, axis, key in ((axes[0], 1, "wall_s"), (axes[1], 0, "sims")):
+                end = max(r[key] for r in runs)
+                grid = np.linspace(0.0, end, 200)
+                regret = np.maximum(_curves(runs, grid, axis) - star, FLOOR)
+                ok = np.isfinite(regret).all(axis=0)
+                med = np.median(regret[:, ok], axis=0)
+                ax.plot(grid[ok], med, style, color=color, label=method)
+                ax.fill_between(
+                    grid[ok], regret[:, ok].min(0), regret[:, ok].max(0), color=color, alpha=0.15
+                )
+        axes[0].set(xlabel="wall clock (s)", ylabel="best J - J*", yscale="log")
+        axes[1].set(xlabel="simulations")
+        axes[0].set_title(f"{name}, d = {entry['dimension']}", loc="left")
+        axes[1].legend(loc="upper right", frameon=False)
+        fig.tight_layout()
+        return save_figure(fig, out)
+
+
+def plot_sweep(data: dict, out: Path) -> Path:
+    """Regret (median J - J*, min-max over seeds) against d for every method."""
+    import matplotlib.pyplot as plt
+
+    entries = [(n, data["problems"][n]) for n in tu.SWEEP if n in data["problems"]]
+    entries = [(n, e) for n, e in entries if "reference_J" in e]
+    with plt.rc_context(STYLE):
+        fig, ax = plt.subplots(figsize=(4.2, 3.0))
+        methods = sorted({m for _, e in entries for m in e["methods"]})
+        for method in methods:
+            d, med, lo, hi = [], [], [], []
+            for _, e in entries:
+                runs = e["methods"].get(method, {}).get("runs", [])
+                if not runs:
+                    continue
+                regret = np.maximum(np.array([r["J"] for r in runs]) - e["reference_J"], FLOOR)
+                d.append(e["dimension"])
+                med.append(np.median(regret))
+                lo.append(regret.min())
+                hi.append(regret.max())
+            if not d:
+                continue
+            uses = data["problems"][entries[0][0]]["methods"][method]["uses_gradient"]
+            ax.errorbar(
+                d, med, yerr=[np.subtract(med, lo), np.subtract(hi, med)], marker="o",
+                ls="-" if uses else "--", color=COLORS.get(method), label=method, capsize=2,
+            )  # fmt: skip
+        ax.set(xscale="log", yscale="log", xlabel="tunables d", ylabel="regret  J - J*")
+        ax.set_xticks([6, 12, 24, 48, 96], labels=["6", "12", "24", "48", "96"])
+        ax.legend(frameon=False)
+        fig.tight_layout()
+        return save_figure(fig, out)
