@@ -1,13 +1,16 @@
-"""Gradient tuning of the sliding-mode gains against CMA-ES and random search at an equal
-simulation budget: ``flexjax tune [--mode nominal|robust] ...``.
+"""Tuning of the sliding-mode gains against CMA-ES and random search at an equal
+simulation budget: ``flexjax tune [--mode nominal|robust] [--method ...] ...``.
 
 Every method starts from Table II and searches the same bounded space (tuning.Space: the
-Lyapunov conditions of (46) and dp/dsigma * T <= 0.5 hold by construction). The gradient method
-runs first; its simulation count (tuning/_cost.py's fixed cost model) is the budget of CMA-ES
-and random search. Tuning uses a short Grunwald-Letnikov memory (N_h = 1000 samples, a
-legitimate speed knob for PD^mu: only D^-lambda is sensitive to short memory) and, with
-``--smoothing``, the smoothed model; every reported number is on the exact model with full
-memory. Robust mode tunes on a seeded training batch and reports a disjoint held-out batch.
+Lyapunov conditions of (46) and dp/dsigma * T <= 0.5 hold by construction). ``--method``
+(default ``gradient-cma-es``, the winner of ``flexjax tune-study``: CMA-ES with a line search
+along the exact gradient injected into every population; ``guided``; ``gradient``: Adam or
+L-BFGS) runs first with ``--budget`` simulations (tuning/_cost.py: a gradient is charged its
+measured wall clock); CMA-ES and random search get the same budget (with ``--method
+gradient``: what it spent). Tuning uses full memory in O(1) per step (``fractional="soe"``;
+``--history N`` for a GL history) and, with ``--smoothing``, the smoothed model; every
+reported number is on the exact model with full memory (the direct GL sums). Robust mode
+tunes on a seeded training batch and reports a disjoint held-out batch.
 
 Writes into ``--out-dir``: ``tune.json`` (the results), ``history_<method>.csv/.json``,
 ``convergence.png`` (best J against simulations, all three methods), ``transients.png``
@@ -18,8 +21,8 @@ the other commands; experiments/tune_setup.py) and the checkpoints that
 fingerprinted with everything their run depends on (the objective, the start and the
 method's settings: iterations, learning rate, popsize, seed, budget, ...): a corrupt one or
 another run's is an error naming the file, never reused; ``--fresh`` starts over. The
-options, the output folder and every file in it are checked before the gradient phase.
-``--surface all`` tunes every surface by the gradient method (experiments/tune_surfaces.py).
+options, the output folder and every file in it are checked before the first run.
+``--surface all`` tunes every surface by ``--method`` (experiments/tune_surfaces.py).
 """
 
 from __future__ import annotations

@@ -5,8 +5,8 @@ with the problem's budget, for seeds 0..N-1, then a reference run of the best me
 median J) with ``--reference-factor`` times the budget; J* (``reference_J``) is the best J
 any run reached. Writes ``PATH`` after every run (atomically; ``--resume`` skips the runs it
 holds, so an interrupted study loses nothing) and, beside it, ``<stem>_<problem>.png`` (best
-J - J* against wall clock and against simulations: median and min-max over seeds) and, with
-the sweep, ``<stem>_sweep.png`` (regret against d).
+J - J* against wall clock and against simulations: median and min-max over seeds), with the
+sweep ``<stem>_sweep.png`` (regret against d), and ``<stem>.md`` (the tables in Markdown).
 
 JSON: ``{"problems": {NAME: {"dimension", "budget", "reference_J", "reference", "methods":
 {METHOD: {"uses_gradient", "runs": [{"seed", "J", "rmse", "rmsv_V", "sims", "wall_s",
@@ -29,7 +29,7 @@ import tuning as tu
 
 from . import options
 from .common import RESULTS_DIR, enable_x64
-from .tune_study_report import format_summary, plot_problem, plot_sweep
+from .tune_study_report import format_markdown, format_summary, plot_problem, plot_sweep
 
 DEFAULT_PROBLEMS = ("nominal_pd_mu", "scheduled_pd_mu", "robust_pd_mu")
 
@@ -159,7 +159,8 @@ def run(args) -> int:
     data["run"]["wall_s"] = time.perf_counter() - start
     _save(path, data)
     print(format_summary(data))
-    print(f"wrote {path}")
+    markdown = fj.write_text_atomic(path.with_suffix(".md"), format_markdown(data))
+    print(f"wrote {path}, {markdown} and the figures beside them")
     return 0
 
 

@@ -131,3 +131,47 @@ def plot_sweep(data: dict, out: Path) -> Path:
         ax.legend(frameon=False)
         fig.tight_layout()
         return save_figure(fig, out)
+
+
+def format_markdown(data: dict) -> str:
+    """The summary as Markdown tables (one per problem), for papers and docs."""
+    out = []
+    for name, entry in data["problems"].items():
+        summary = entry.get("summary")
+        if not summary:
+            continue
+        star = entry["reference_J"]
+        seeds = max(len(m["runs"]) for m in entry["methods"].values())
+        out.append(
+            f"**{name}** (d = {entry['dimension']}, {entry['budget']['sims']} simulations, "
+            f"{entry['gradient_mode']}-mode gradients, {seeds} seeds; J* = {star:.5f}; equal "
+            f"wall clock = {summary['equal_wall_s']:.1f} s)\n"
+        )
+        held = any("held_out" in r for m in entry["methods"].values() for r in m["runs"])
+        head = "| method | gradient | median J (min - max) | regret | regret at equal wall clock "
+        head += "| median wall s | max J change at T/2, T/4 | Lyapunov |"
+        head += " held-out mean / worst J |" if held else ""
+        out.append(head)
+        out.append("|" + "---|" * (9 if held else 8))
+        for method, row in summary["methods"].items():
+            runs = entry["methods"][method]["runs"]
+            steps = [r["step_check"]["max_rel_change"] for r in runs if "step_check" in r]
+            lyap = [r.get("lyapunov") for r in runs if "lyapunov" in r]
+            cells = [
+                method,
+                "yes" if entry["methods"][method]["uses_gradient"] else "no",
+                f"{row['median_J']:.5f} ({row['min_J']:.5f} - {row['max_J']:.5f})",
+                f"{row['regret']:.5f}",
+                f"{row['median_tuning_J_at_equal_wall'] - star:.5f}",
+                f"{row['median_wall_s']:.1f}",
+                f"{max(steps):.2%}" if steps else "-",
+                ("all pass" if all(lyap) else "FAIL") if lyap else "-",
+            ]
+            if held:
+                rows = [r["held_out"] for r in runs if "held_out" in r]
+                mean = np.median([r["J_mean"] for r in rows])
+                worst = np.median([r["J_worst"] for r in rows])
+                cells.append(f"{mean:.4f} / {worst:.4f}")
+            out.append("| " + " | ".join(cells) + " |")
+        out.append("")
+    return "\n".join(out)

@@ -337,6 +337,7 @@ def test_search_checkpoint_of_another_search_is_refused(smooth, tmp_path):
     again = tu.search(objective, z0, 8, tu.CMAES(popsize=4, seed=3), checkpoint=path,
                       resume=True, progress=False)  # fmt: skip
     assert again.z.tobytes() == first.z.tobytes() and again.history == first.history
+
     def timeless(rows):  # the rows' wall_s differ between runs
         return [{k: v for k, v in row.items() if k != "wall_s"} for row in rows]
 
