@@ -24,6 +24,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+import tuning as tu
+
 ROOT = Path(__file__).resolve().parents[1]
 TIMEOUT = 240  # s, per process
 
@@ -153,5 +155,7 @@ def test_killed_tuning_resumes_bit_for_bit(tmp_path):
     killed = _interrupted_then_completed(tmp_path, args, TUNING_CHECKPOINTS, seed=41)
     result = json.loads((killed / "result.json").read_text())
     assert result == json.loads((whole / "result.json").read_text())
-    assert result["n_sims"] == [24, 24] and len(result["cma_history"]) == 6
+    grad = tu.gradient_sims("forward", 1, 3)  # the measured cost model's charge
+    assert result["n_sims"] == [8 * grad, 8 * grad // 4 * 4]
+    assert len(result["cma_history"]) == 8 * grad // 4
     _no_temporaries(killed)
