@@ -9,7 +9,7 @@ import numpy as np
 
 from ._config import Config, plain_scalar
 from ._params import Params, preset
-from ._schedule import Schedule
+from ._schedule import Schedule, tile_knots
 
 _GROUPS = ("plant", "nominal", "environment", "impedance", "gains", "band")
 
@@ -57,7 +57,7 @@ def _schedule_from_dict(fields: dict, base) -> Schedule:
             if isinstance(base, Schedule) and base.n_knots == n:
                 knots[name] = getattr(base, name)
             else:
-                knots[name] = np.repeat(np.asarray(getattr(base, name), float)[..., None], n, -1)
+                knots[name] = tile_knots(getattr(base, name), n)
     return Schedule(by=by, times=times, **knots)
 
 

@@ -152,7 +152,7 @@ class Schedule(ScheduledGains):
         gains = Gains() if gains is None else gains
         n_knots = len(tuple(times))
         filled = {
-            name: knots[name] if name in knots else _tile(getattr(gains, name), n_knots)
+            name: knots[name] if name in knots else tile_knots(getattr(gains, name), n_knots)
             for name in cls.field_names
         }
         filled.update({k: v for k, v in knots.items() if k not in filled})
@@ -215,7 +215,8 @@ class Schedule(ScheduledGains):
         return f"Schedule(by={self.by!r}, {when}, K={self.n_knots}, shape={np.shape(self.S_p)})"
 
 
-def _tile(value, n_knots: int):
+def tile_knots(value, n_knots: int):
+    """A constant value (or a batch of them) held at ``n_knots`` knots: shape (..., K)."""
     arr = np.asarray(value, dtype=np.float64)
     return np.repeat(arr[..., None], n_knots, axis=-1)
 

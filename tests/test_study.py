@@ -71,12 +71,13 @@ def test_line_points_lie_on_the_descent_line(short):
         state = method.init(z0)
         state, value = method.prepare(state, objective, z0)
         _, g, _ = objective.jitted.value_and_grad(z0)
-        np.testing.assert_allclose(state.direction, np.sign(np.asarray(g)), rtol=1e-9)
+        direction = state.line.direction
+        np.testing.assert_allclose(direction, np.sign(np.asarray(g)), rtol=1e-9)
         assert value == pytest.approx(float(objective.jitted.value(z0)[0]), rel=1e-12)
         Z = method.ask(state, z0, first=True)
         n = method.n_line
         scales = 2.0 ** (np.arange(n) - n // 2)
-        line = z0 - method.eta * scales[:, None] * state.direction[None, :]
+        line = z0 - method.eta * scales[:, None] * direction[None, :]
         rows = Z[-n:] if isinstance(method, tu.GuidedSearch) else Z[:n]
         np.testing.assert_allclose(rows, line, rtol=0, atol=1e-12)
 

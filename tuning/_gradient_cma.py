@@ -2,7 +2,7 @@
 (:class:`GradientCMAES`, a method of :func:`tuning.search`).
 
 Each population of ``popsize`` holds ``n_line`` points ``z_b - eta c_j d`` on the descent
-direction of :mod:`tuning._guided` at the best point z_b so far (``cma``'s ``inject``), and
+direction of :mod:`tuning._line` at the best point z_b so far (``cma``'s ``inject``), and
 ``popsize - n_line`` CMA-ES samples; CMA-ES ranks them all, so an injected point that is good
 pulls the mean and the covariance towards it, and the samples keep exploring (what finds the
 pockets of the exact cost). With ``use_gradient=False`` nothing is injected: plain CMA-ES of
@@ -16,18 +16,13 @@ from typing import NamedTuple
 
 import numpy as np
 
+from . import _line
 from ._baselines import CMAES, _check_method
-from ._cost import gradient_sims
-from ._guided import descent_direction
 
 
 class _State(NamedTuple):
     es: object  # the cma strategy
-    eta: float
-    direction: np.ndarray | None
-    grad_z: np.ndarray | None
-    sq_mean: np.ndarray | None
-    n_grads: int
+    line: _line.Line  # the gradient line
 
 
 @dataclasses.dataclass(frozen=True)
@@ -62,51 +57,28 @@ class GradientCMAES:
         return CMAES(popsize=self.popsize, sigma0=self.sigma0, seed=self.seed)
 
     def init(self, z0):
-        return _State(self._cma().init(z0), self.eta, None, None, None, 0)
+        return _State(self._cma().init(z0), _line.Line(self.eta))
 
     def gradient_sims(self, state, objective, best_z) -> int:
-        if not self.lines or (state.grad_z is not None and np.array_equal(state.grad_z, best_z)):
-            return 0
-        return gradient_sims(objective.mode, objective.n_scenarios, dim=best_z.size)
+        return _line.sims(state.line, self.lines, objective, best_z)
 
     def prepare(self, state, objective, best_z):
-        value, grad, _ = objective.jitted.value_and_grad(np.asarray(best_z, np.float64))
-        direction, sq = descent_direction(np.asarray(grad, np.float64), state.sq_mean, self.decay)
-        state = state._replace(direction=direction, grad_z=best_z.copy(), sq_mean=sq)
-        return state._replace(n_grads=state.n_grads + 1), float(value)
-
-    def _scales(self):
-        return 2.0 ** (np.arange(self.lines) - self.lines // 2)
+        line, value = _line.take_gradient(state.line, objective, best_z, self.decay)
+        return state._replace(line=line), value
 
     def ask(self, state, best_z, *, first: bool):
-        if self.lines and state.direction is not None:
-            steps = state.eta * self._scales()
-            line = best_z - steps[:, None] * state.direction[None, :]
-            state.es.inject(list(line), force=True)
+        if self.lines and state.line.direction is not None:
+            state.es.inject(list(_line.points(state.line, self.lines, best_z)), force=True)
         return np.asarray(state.es.ask(), dtype=np.float64)
 
     def tell(self, state, Z, values, *, improved: bool):
         state.es.tell(list(Z), values.tolist())
-        injected = self.lines if state.direction is not None else 0  # the first rows of Z
         winner = int(np.argmin(values))
-        if injected and improved and winner < injected:
-            state = state._replace(eta=state.eta * float(self._scales()[winner]))
-        elif injected and not improved:
-            state = state._replace(eta=state.eta * 0.5)
-        return state
+        won = winner if winner < self.lines else None  # injected: the first rows of Z
+        return state._replace(line=_line.adapt(state.line, self.lines, won, improved))
 
     def save(self, state) -> dict:
-        arrays = self._cma().save(state.es)
-        arrays["scalars"] = np.array([state.eta, state.n_grads], float)
-        for name in ("direction", "grad_z", "sq_mean"):
-            value = getattr(state, name)
-            arrays[name] = np.zeros(0) if value is None else value
-        return arrays
+        return {**self._cma().save(state.es), **_line.save(state.line)}
 
     def load(self, arrays: dict):
-        es = self._cma().load(arrays)
-        eta, n_grads = arrays["scalars"]
-        kept = {
-            n: (arrays[n] if arrays[n].size else None) for n in ("direction", "grad_z", "sq_mean")
-        }
-        return _State(es, float(eta), n_grads=int(n_grads), **kept)
+        return _State(self._cma().load(arrays), _line.load(arrays))

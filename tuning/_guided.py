@@ -31,8 +31,8 @@ from typing import NamedTuple
 
 import numpy as np
 
+from . import _line
 from ._baselines import _check_method
-from ._cost import gradient_sims
 
 
 class _Guided(NamedTuple):
@@ -40,20 +40,7 @@ class _Guided(NamedTuple):
 
     rng: np.random.Generator  # draws the perturbations
     step: float  # their standard deviation, in z
-    eta: float  # centre of the line's step lengths
-    direction: np.ndarray | None  # descent direction at grad_z (None: no gradient yet)
-    grad_z: np.ndarray | None  # where the gradient was taken
-    sq_mean: np.ndarray | None  # running mean of g^2
-    n_grads: int  # gradients taken
-
-
-def descent_direction(g: np.ndarray, sq_mean, decay: float):
-    """d = g / sqrt(v), v the running mean of g^2 (None, v when g is not usable)."""
-    if not np.all(np.isfinite(g)) or not np.any(g):
-        return None, sq_mean
-    sq = g * g if sq_mean is None else decay * sq_mean + (1 - decay) * g * g
-    root = np.sqrt(sq)
-    return g / (root + 1e-12 * root.max()), sq
+    line: _line.Line  # the gradient line
 
 
 @dataclasses.dataclass(frozen=True)
@@ -86,62 +73,44 @@ class GuidedSearch:
         return self.n_line if self.use_gradient else 0
 
     def init(self, z0: np.ndarray) -> _Guided:
-        return _Guided(np.random.default_rng(self.seed), self.step, self.eta, None, None, None, 0)
+        return _Guided(np.random.default_rng(self.seed), self.step, _line.Line(self.eta))
 
     # -- the gradient (search calls these before ask) ------------------------------------------
     def gradient_sims(self, state: _Guided, objective, best_z: np.ndarray) -> int:
         """Simulations the next population's gradient costs (0: none needed)."""
-        if not self.lines or (state.grad_z is not None and np.array_equal(state.grad_z, best_z)):
-            return 0
-        return gradient_sims(objective.mode, objective.n_scenarios, dim=best_z.size)
+        return _line.sims(state.line, self.lines, objective, best_z)
 
     def prepare(self, state: _Guided, objective, best_z: np.ndarray):
         """The exact J and gradient at ``best_z``: (state with the new direction, J)."""
-        value, grad, _ = objective.jitted.value_and_grad(np.asarray(best_z, np.float64))
-        direction, sq = descent_direction(np.asarray(grad, np.float64), state.sq_mean, self.decay)
-        state = state._replace(direction=direction, grad_z=best_z.copy(), sq_mean=sq)
-        return state._replace(n_grads=state.n_grads + 1), float(value)
+        line, value = _line.take_gradient(state.line, objective, best_z, self.decay)
+        return state._replace(line=line), value
 
     # -- ask / tell ------------------------------------------------------------------------------
-    def _scales(self) -> np.ndarray:
-        return 2.0 ** (np.arange(self.lines) - self.lines // 2)
+    def _lines_now(self, state: _Guided) -> int:
+        return self.lines if state.line.direction is not None else 0
 
     def ask(self, state: _Guided, best_z: np.ndarray, *, first: bool) -> np.ndarray:
-        lines = self.lines if state.direction is not None else 0
+        lines = self._lines_now(state)
         Z = best_z + state.step * state.rng.standard_normal((self.popsize - lines, best_z.size))
         if first and not self.lines:
             Z[0] = best_z  # random search's first population holds z0
         if lines:
-            steps = state.eta * self._scales()
-            Z = np.concatenate([Z, best_z - steps[:, None] * state.direction[None, :]])
+            Z = np.concatenate([Z, _line.points(state.line, lines, best_z)])
         return Z
 
     def tell(self, state: _Guided, Z: np.ndarray, values: np.ndarray, *, improved: bool):
-        lines = self.lines if state.direction is not None else 0
+        n_random = len(Z) - self._lines_now(state)  # the line points are the last rows
         winner = int(np.argmin(values))
-        n_random = len(Z) - lines
-        if improved and winner >= n_random:
-            state = state._replace(eta=state.eta * float(self._scales()[winner - n_random]))
-        if not improved:
-            state = state._replace(step=state.step * self.shrink)
-            if lines:
-                state = state._replace(eta=state.eta * 0.5)
-        return state
+        won = winner - n_random if winner >= n_random else None
+        state = state._replace(line=_line.adapt(state.line, self.lines, won, improved))
+        return state if improved else state._replace(step=state.step * self.shrink)
 
     # -- checkpoint --------------------------------------------------------------------------------
     def save(self, state: _Guided) -> dict:
         rng = np.frombuffer(pickle.dumps(state.rng.bit_generator.state), np.uint8)
-        out = {"rng": rng, "scalars": np.array([state.step, state.eta, state.n_grads], float)}
-        for name in ("direction", "grad_z", "sq_mean"):
-            value = getattr(state, name)
-            out[name] = np.zeros(0) if value is None else value
-        return out
+        return {"rng": rng, "step": np.asarray(state.step, float), **_line.save(state.line)}
 
     def load(self, arrays: dict) -> _Guided:
         rng = np.random.default_rng(self.seed)
         rng.bit_generator.state = pickle.loads(arrays["rng"].tobytes())
-        step, eta, n_grads = arrays["scalars"]
-        kept = {
-            n: (arrays[n] if arrays[n].size else None) for n in ("direction", "grad_z", "sq_mean")
-        }
-        return _Guided(rng, float(step), float(eta), n_grads=int(n_grads), **kept)
+        return _Guided(rng, float(arrays["step"]), _line.load(arrays))

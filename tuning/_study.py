@@ -35,7 +35,7 @@ import numpy as np
 import flexjax as fj
 
 from ._baselines import CMAES, RandomSearch, search
-from ._cost import choose_mode
+from ._cost import choose_mode, gradient_sims
 from ._evaluate import evaluate, step_check
 from ._gradient_cma import GradientCMAES
 from ._guided import GuidedSearch
@@ -139,8 +139,6 @@ def run_method(prob: Problem, method: str, seed: int, budget: int | None = None)
     budget = prob.budget if budget is None else int(budget)
     start = time.perf_counter()
     if method == "adam":
-        from ._cost import gradient_sims
-
         per = gradient_sims(prob.objective.mode, prob.objective.n_scenarios, prob.dimension)
         settings = Settings(iters=max(budget // per, 1), patience=None, budget=budget)
         result = optimize(prob.objective, prob.z0, settings, progress=False)
