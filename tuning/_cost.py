@@ -7,9 +7,11 @@ an equal wall-clock budget:
 
     sims(gradient) = ceil(t_gradient(mode, n, d) / t_simulation(d, n)),
 
-with the times of :data:`MEASURED` (``measure_cost`` measured them; 2 CPU cores, float64,
-PD^mu, 10 s, ``fractional="soe"`` full memory, best of 2 after compile; a population is
-16 members x n scenarios in one call). d is the number of
+with the times of :data:`MEASURED` (``python -m experiments.tuning_cost`` measured them through
+the tuners' own compiled calls; :func:`measure_cost` times closures with the scenarios compiled
+in, whose populations run ~1.6x faster, so it is for comparisons, not for the model; 2 CPU
+cores, float64, PD^mu, 10 s, ``fractional="soe"`` full memory, best of 2 after compile; a
+population is 16 members x n scenarios in one call). d is the number of
 tunables (the scheduled problem: 6 K), n the scenarios of J:
 
 =====  ======================  ===========  ===========  ==========  ==========
