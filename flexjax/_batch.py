@@ -12,6 +12,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
+from ._compile import compiler_options
 from ._config import Config
 from ._distributed import check_same_everywhere, gather_rows, process_checkpoint
 from ._files import save_npz_atomic
@@ -85,9 +86,14 @@ def batch_size(params: Params) -> int | None:
 
 
 @functools.lru_cache(maxsize=64)
-def _compiled(axes_key, treedef, config: Config, series: bool, zeros: tuple[str, ...] = ()):
+def _compiled(
+    axes_key, treedef, config: Config, series: bool, zeros: tuple[str, ...] = (), wide=True
+):
+    """The batched loop, jitted; ``wide``: with :func:`compiler_options` (only where the
+    call is not itself traced: JAX takes compiler options on top-level jits only)."""
     axes = jax.tree_util.tree_unflatten(treedef, list(axes_key))
-    return jax.jit(jax.vmap(lambda p: _run(p, config, series, zeros), in_axes=(axes,)))
+    batched = jax.vmap(lambda p: _run(p, config, series, zeros), in_axes=(axes,))
+    return jax.jit(batched, compiler_options=(compiler_options() or None) if wide else None)
 
 
 def _take(params: Params, axes_key, index: np.ndarray) -> Params:
@@ -321,8 +327,9 @@ def simulate_vmap(params: Params, config: Config | None = None, *, series: bool 
         knots=n_knots(params.gains),
         hints=("fewer scenarios per call (simulate_batch runs them in chunks)",),
     )
-    treedef = jax.tree_util.tree_structure(params)
-    return _compiled(axes_key, treedef, config, series, known_zeros(params))(params)
+    leaves, treedef = jax.tree_util.tree_flatten(params)
+    top_level = not any(isinstance(leaf, jax.core.Tracer) for leaf in leaves)
+    return _compiled(axes_key, treedef, config, series, known_zeros(params), top_level)(params)
 
 
 class BatchProgram:

@@ -22,6 +22,26 @@ class PlantState(NamedTuple):
     theta_t_rate: jnp.ndarray
 
 
+class PlantConstants(NamedTuple):
+    """What (4) and (6) divide by or derive from the parameters alone: computed once per
+    run, before the scan (``plant_constants``), so the loop body multiplies."""
+
+    load_inertia_inv: jnp.ndarray  # 1 / (J n^2)
+    tip_inertia_inv: jnp.ndarray  # 1 / (m l^2)
+    damping: jnp.ndarray  # c_d of (6)
+    viscous: jnp.ndarray  # v n^2
+
+
+def plant_constants(plant: Plant) -> PlantConstants:
+    """The per-run constants of ``plant``."""
+    return PlantConstants(
+        load_inertia_inv=1.0 / (plant.J * plant.n**2),
+        tip_inertia_inv=1.0 / (plant.m * plant.l**2),
+        damping=link_damping(plant),
+        viscous=plant.v * plant.n**2,
+    )
+
+
 def link_damping(plant: Plant):
     """c_d = 2 xi l sqrt(m K1), the damping coefficient of (6)."""
     return 2.0 * plant.xi * plant.l * jnp.sqrt(plant.m * plant.K1)
@@ -85,32 +105,33 @@ def plant_rhs(
     torque=None,
     force=None,
     zeros=(),
+    constants: PlantConstants | None = None,
 ):
     """Time derivative of the plant state at held voltage V, eqs. (4), (6) (SPEC reading).
 
     J n^2 theta_l'' = K n V - v n^2 theta_l' - n Gamma_coul - Gamma_l;
     m l^2 theta_t'' = Gamma_l - c_d cos(alpha delta) theta_t' - m g l cos theta_t - F_e l.
     ``torque`` (Gamma_l, (7)) and ``force`` (F_e, (10)) at ``state``, when already known;
-    ``zeros``: parameters known to be zero ("g", "alpha"), whose terms are left out.
+    ``zeros``: parameters known to be zero ("g", "alpha"), whose terms are left out;
+    ``constants``: ``plant_constants(plant)``, when already known.
     """
+    c = plant_constants(plant) if constants is None else constants
     deflection = state.theta_l - state.theta_t
     if torque is None:
         torque = coupling_torque(plant, deflection)
     motor_rate = plant.n * state.theta_l_rate
     drive = motor_drive(plant, motor_rate, voltage, stick_threshold, friction_width)
-    load_accel = (drive - plant.v * plant.n**2 * state.theta_l_rate - torque) / (
-        plant.J * plant.n**2
-    )
+    load_accel = (drive - c.viscous * state.theta_l_rate - torque) * c.load_inertia_inv
     if force is None:
         force = contact_force(plant, env, state.theta_t, state.theta_t_rate, contact_width)
     if "alpha" in zeros:
-        damping = link_damping(plant) * state.theta_t_rate
+        damping = c.damping * state.theta_t_rate
     else:
-        damping = link_damping(plant) * jnp.cos(plant.alpha * deflection) * state.theta_t_rate
+        damping = c.damping * jnp.cos(plant.alpha * deflection) * state.theta_t_rate
     tip_torque = torque - damping
     if "g" not in zeros:
         tip_torque = tip_torque - plant.m * plant.g * plant.l * jnp.cos(state.theta_t)
-    tip_accel = (tip_torque - force * plant.l) / (plant.m * plant.l**2)
+    tip_accel = (tip_torque - force * plant.l) * c.tip_inertia_inv
     return PlantState(state.theta_l_rate, load_accel, state.theta_t_rate, tip_accel)
 
 
@@ -124,13 +145,16 @@ def rk4_step(
     friction_width=0.0,
     contact_width=0.0,
     zeros=(),
+    constants: PlantConstants | None = None,
 ) -> PlantState:
     """One classical RK4 step of length dt with V held over the step."""
+    constants = plant_constants(plant) if constants is None else constants
 
     def f(x):
         return plant_rhs(
-            plant, env, x, voltage, stick_threshold, friction_width, contact_width, zeros=zeros
-        )
+            plant, env, x, voltage, stick_threshold, friction_width, contact_width,
+            zeros=zeros, constants=constants,
+        )  # fmt: skip
 
     def add(x, k, h):
         return PlantState(*(xi + h * ki for xi, ki in zip(x, k)))

@@ -20,10 +20,21 @@ from ._memory import check_fits
 from ._metrics import Metrics, finalize, init_sums
 from ._operators import get_operator
 from ._params import Params
-from ._plant import PlantState
+from ._plant import PlantState, plant_constants
 from ._schedule import core_ndims, is_schedule, n_knots
 from ._sliding import nominal_model
-from ._stages import LoopState, Motion, Run, Sample, advance, control, estimate, guard, record
+from ._stages import (
+    LoopState,
+    Motion,
+    Run,
+    Sample,
+    advance,
+    control,
+    current_motion,
+    estimate,
+    guard,
+    record,
+)
 from ._surfaces import get_surface
 from ._trajectory import desired_trajectory
 from ._zeros import known_zeros
@@ -81,17 +92,19 @@ def _setup(params: Params, config: Config, n_total: int, zeros: tuple[str, ...])
         op_rate=make(surface.rate_orders),
         windows=(round(config.t_c / dt), round(config.t_p / dt), round(config.t_steady / dt)),
         zeros=zeros,
+        constants=plant_constants(params.plant),
     )
 
 
 def _step(run: Run, state: LoopState, sample: Sample, series: bool):
     """One sample: the stages in order; the new carry and this sample's Series (or None)."""
     active = sample.k < run.config.n_samples
-    x = state.motion.plant
+    motion = current_motion(state)
+    x = motion.plant
     sensing = estimate(run=run, plant=x, voltage=state.voltage)
-    command = control(run=run, sample=sample, state=state, sensing=sensing)
-    proposed = advance(run=run, motion=state.motion, command=command)
-    motion, ok = guard(run=run, proposed=proposed, previous=state.motion, diverged=state.diverged)
+    command = control(run=run, sample=sample, state=state, motion=motion, sensing=sensing)
+    proposed = advance(run=run, motion=motion, command=command)
+    accepted = guard(run=run, proposed=proposed, diverged=state.diverged)
     sums = record(
         run=run,
         sums=state.sums,
@@ -102,13 +115,15 @@ def _step(run: Run, state: LoopState, sample: Sample, series: bool):
         command=command,
     )
     new_state = LoopState(
-        motion=motion,
+        proposed=proposed,
+        kept=motion,
+        accepted=accepted,
         voltage=command.voltage,
         integral=command.integral,
         history_error=command.history_error,
         history_rate=command.history_rate,
         sums=sums,
-        diverged=state.diverged | (active & ~ok),
+        diverged=state.diverged | (active & ~accepted),
     )
     if not series:
         return new_state, None
@@ -135,12 +150,15 @@ def _initial_state(run: Run, dtype) -> LoopState:
     """At rest, empty histories, zero sums."""
     zero = jnp.zeros((), dtype)
     empty = jnp.zeros((0,), dtype)
+    rest = Motion(
+        plant=PlantState(zero, zero, zero, zero),
+        observer=zero,
+        impedance=ImpedanceState(zero, zero),
+    )
     return LoopState(
-        motion=Motion(
-            plant=PlantState(zero, zero, zero, zero),
-            observer=zero,
-            impedance=ImpedanceState(zero, zero),
-        ),
+        proposed=rest,
+        kept=rest,
+        accepted=jnp.ones((), bool),
         voltage=zero,
         integral=zero,
         history_error=run.op_error.init() if run.op_error is not None else empty,

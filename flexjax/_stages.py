@@ -6,7 +6,9 @@
   the sliding surface and the control law (31)-(40);
 * ``advance``: one RK4 step of the plant with V held, Euler steps of the observer (40) and
   the impedance filter (20);
-* ``guard``: once a scenario leaves the finite, bounded region it keeps its last state;
+* ``guard``: once a scenario leaves the finite, bounded region it keeps its last state
+  (the check is made on the proposed motion; the choice between it and the kept one is
+  made where the next sample reads it, so the check is computed once per sample);
 * ``record``: the section-5 metric sums (49), (50).
 
 Each stage is a pure function of keyword arguments; what it returns is a NamedTuple.
@@ -26,7 +28,15 @@ from ._impedance import ImpedanceState, Reference, impedance_step, inverse_stiff
 from ._metrics import MetricSums, accumulate
 from ._operator import FractionalOperator
 from ._params import Params
-from ._plant import PlantState, amplifier, contact_force, coupling_torque, plant_rhs, rk4_step
+from ._plant import (
+    PlantConstants,
+    PlantState,
+    amplifier,
+    contact_force,
+    coupling_torque,
+    plant_rhs,
+    rk4_step,
+)
 from ._schedule import Schedule
 from ._sliding import Control, NominalModel, control_law
 from ._surfaces import Surface, SurfaceTerms
@@ -45,6 +55,7 @@ class Run(NamedTuple):
     op_rate: FractionalOperator | None  # orders of e'
     windows: tuple[int, int, int]  # last sample of e_p, first of e_f, first of the steady F_e
     zeros: tuple[str, ...] = ()  # parameters known to be zero ("g", "alpha"): terms left out
+    constants: PlantConstants | None = None  # plant_constants(params.plant), before the scan
 
 
 class Sample(NamedTuple):
@@ -70,7 +81,9 @@ class Motion(NamedTuple):
 class LoopState(NamedTuple):
     """The scan carry."""
 
-    motion: Motion
+    proposed: Motion  # advanced by the last sample, not yet accepted
+    kept: Motion  # the motion of the last sample (accepted, or kept from before)
+    accepted: jnp.ndarray  # bool: whether ``proposed`` passed the guard
     voltage: jnp.ndarray  # V held over the previous step
     integral: jnp.ndarray  # T sum e (PID surface)
     history_error: object  # fractional-operator state of e (empty if unused)
@@ -119,6 +132,7 @@ def estimate(*, run: Run, plant: PlantState, voltage) -> Sensing:
         torque=torque,
         force=force,
         zeros=run.zeros,
+        constants=run.constants,
     )
     est = block_ii(p.plant, p.nominal, plant, accel, torque, zeros=run.zeros)
     contact = contact_gate(est.force, p.impedance.threshold, cfg.detection_width)
@@ -149,10 +163,13 @@ def gains_at(gains, sample: Sample, contact):
     return gains.at(weights), weights
 
 
-def control(*, run: Run, sample: Sample, state: LoopState, sensing: Sensing) -> Command:
-    """Block III reference, errors, operators, surface and control law at one sample."""
+def control(
+    *, run: Run, sample: Sample, state: LoopState, motion: Motion, sensing: Sensing
+) -> Command:
+    """Block III reference, errors, operators, surface and control law at one sample
+    (``motion``: the states it starts from, ``state``: the carry's memories)."""
     cfg, p, model, surface = run.config, run.params, run.model, run.surface
-    x, est = state.motion.plant, sensing.estimate
+    x, est = motion.plant, sensing.estimate
     gains, weights = gains_at(p.gains, sample, sensing.contact)
     if cfg.impedance_angle == "load":
         imp_angle, imp_rate = x.theta_l, x.theta_l_rate
@@ -162,7 +179,7 @@ def control(*, run: Run, sample: Sample, state: LoopState, sensing: Sensing) -> 
         p.impedance, p.nominal, sample.angle_d, imp_angle, imp_rate, sensing.force_m
     )
     desired = (sample.angle_d, sample.rate_d, sample.accel_d)
-    ref = reference(state.motion.impedance, desired, inv_kp, sensing.force_m)
+    ref = reference(motion.impedance, desired, inv_kp, sensing.force_m)
     if cfg.surface_angle == "load":
         error, error_rate = x.theta_l - ref.angle, x.theta_l_rate - ref.rate
     else:
@@ -191,7 +208,7 @@ def control(*, run: Run, sample: Sample, state: LoopState, sensing: Sensing) -> 
         rate=x.theta_l_rate,
         ref_accel=ref.accel,
         z=-sensing.force_m * p.nominal.l / model.inertia,
-        observer_state=state.motion.observer,
+        observer_state=motion.observer,
         observer_gain=gains.L_free + contact * (gains.L_contact - gains.L_free),
         observer=cfg.observer,
         smooth_sat=cfg.smooth_sat,
@@ -225,6 +242,7 @@ def advance(*, run: Run, motion: Motion, command: Command) -> Motion:
         cfg.friction_width,
         cfg.contact_width,
         zeros=run.zeros,
+        constants=run.constants,
     )
     return Motion(
         plant=plant,
@@ -233,15 +251,20 @@ def advance(*, run: Run, motion: Motion, command: Command) -> Motion:
     )
 
 
-def guard(*, run: Run, proposed: Motion, previous: Motion, diverged) -> tuple[Motion, jnp.ndarray]:
-    """The proposed motion if finite and within ``divergence_angle`` (and the scenario has
-    not diverged before), else the previous one; and whether it was accepted."""
+def guard(*, run: Run, proposed: Motion, diverged) -> jnp.ndarray:
+    """Whether the proposed motion is accepted: finite, within ``divergence_angle``, and
+    the scenario has not diverged before."""
     limit = run.config.divergence_angle
     finite = jnp.all(jnp.array([jnp.all(jnp.isfinite(v)) for v in jax.tree.leaves(proposed)]))
     bounded = (jnp.abs(proposed.plant.theta_l) < limit) & (jnp.abs(proposed.plant.theta_t) < limit)
-    ok = finite & bounded & ~diverged
-    kept = jax.tree.map(lambda new, old: jnp.where(ok, new, old), proposed, previous)
-    return kept, ok
+    return finite & bounded & ~diverged
+
+
+def current_motion(state: LoopState) -> Motion:
+    """The motion this sample starts from: the proposed one if accepted, else the kept one."""
+    return jax.tree.map(
+        lambda new, old: jnp.where(state.accepted, new, old), state.proposed, state.kept
+    )
 
 
 def record(
