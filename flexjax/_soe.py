@@ -184,7 +184,8 @@ _tail_jit = jax.jit(_tail, static_argnums=2)
 
 @functools.partial(jax.jit, static_argnums=(3, 4))
 def _operator_weights(orders, dt, constants, step, window):
-    """Reversed, doubled window weights (2 n_w, n_ops) and tail coefficients (m, n_ops)."""
+    """Reversed window weights (n_w, n_ops: w_{n_w - 1} first) and tail coefficients
+    (m, n_ops)."""
     lo, hi = ORDER_RANGE
 
     def one(alpha):
@@ -194,8 +195,7 @@ def _operator_weights(orders, dt, constants, step, window):
         return gl_weights(alpha, window, orders.dtype) * scale, tail
 
     window_weights, tails = jax.vmap(one, out_axes=-1)(orders)
-    reversed_weights = window_weights[::-1]
-    return jnp.concatenate([reversed_weights, reversed_weights], axis=0), tails
+    return window_weights[::-1], tails
 
 
 def _is_bool(value) -> bool:
@@ -268,21 +268,21 @@ class SumOfExponentials(FractionalOperator):
         self.entry = jnp.asarray(np.exp(-nodes * (window - 1)), dtype)  # e^{-s_i (n_w - 1)}
 
         orders = jnp.stack([jnp.asarray(a, dtype) for a in orders])
-        self.doubled, self.coefficients = _operator_weights(
+        self.window_weights, self.coefficients = _operator_weights(
             orders, jnp.asarray(dt, dtype), _constants(self.design, dtype), self.design.step, window
-        )  # coefficients: (n_nodes, n_ops), T^-alpha included
+        )  # w_{n_w - 1}, ..., w_0 (oldest sample first); (n_nodes, n_ops); T^-alpha included
 
     def init(self):
         """Empty window, zero tail states."""
         return (jnp.zeros((self.window,), self.dtype), jnp.zeros((self.n_nodes,), self.dtype))
 
     def step(self, state, sample, k, offset=None):
-        """Store the sample of step ``k``; the values of all orders at t_k, (n_ops,)."""
+        """Store the sample of step ``k``; the values of all orders at t_k, (n_ops,).
+
+        The window is a shift register, oldest sample first, so its weights are fixed
+        (no index arithmetic per step); the sample leaving it enters the tail states."""
         buffer, tail = state
-        position = k % self.window
-        leaving = jax.lax.dynamic_index_in_dim(buffer, position, 0, keepdims=False)  # f_{k-n_w}
+        leaving = buffer[0]  # f_{k-n_w}
         tail = self.decay * (tail + self.entry * leaving)
-        buffer = jax.lax.dynamic_update_index_in_dim(buffer, sample, position, 0)
-        start = self.window - 1 - position
-        weights = jax.lax.dynamic_slice_in_dim(self.doubled, start, self.window, 0)
-        return (buffer, tail), buffer @ weights + tail @ self.coefficients
+        buffer = jnp.concatenate([buffer[1:], jnp.reshape(sample, (1,)).astype(buffer.dtype)])
+        return (buffer, tail), buffer @ self.window_weights + tail @ self.coefficients
