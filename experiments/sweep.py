@@ -142,7 +142,7 @@ def run_sweep(
     padded = -(-size // QUANTUM) * QUANTUM
     index = np.minimum(np.arange(padded), size - 1)
     batched = apply_overrides(params, {n: v[index] for n, v in table.items()})
-    result = fj.simulate_batch(batched, config, series=True)
+    result = fj.simulate_batch(batched, config, series=True, chunk_size=padded)
     metrics = [metrics_dict(jax.tree.map(lambda a, i=i: a[i], result.metrics)) for i in range(size)]
     fields = result.series._asdict()
     series = [

@@ -1,6 +1,7 @@
 """flexjax: differentiable, vectorised simulation of fractional-order sliding-mode
 impedance control of a single-link flexible arm (the closed loop of Fig. 3)."""
 
+from ._batch import DEFAULT_CHUNK as DEFAULT_CHUNK
 from ._batch import BatchProgram as BatchProgram
 from ._batch import batch_axes as batch_axes
 from ._batch import batch_size as batch_size

@@ -27,6 +27,8 @@ from ._schedule import core_ndims, n_knots
 from ._simulate import Result, Series, _run, check_config
 from ._zeros import known_zeros
 
+DEFAULT_CHUNK = 256  # scenarios per compiled call of simulate_batch
+
 
 def batch_axes(params: Params):
     """Per-leaf vmap axes (0 for batched leaves, None otherwise) and the batch size.
@@ -217,8 +219,11 @@ def simulate_batch(
             are 1-D arrays of one common length.
         config: static choices, shared by the whole batch.
         series: also return time series (n_samples x 14 values per scenario).
-        chunk_size: scenarios per compiled call (default: all, at most 1024; 256 with
-            series). Every chunk has the same shape, so there is one compile.
+        chunk_size: scenarios per compiled call (default 256, rounded up to a multiple of
+            the devices). Every chunk has this shape, the last one (or a smaller batch)
+            padded with copies of the last scenario, so batches of any size share one
+            compile per configuration; a handful of expensive scenarios (exact full-memory
+            GL) run faster with a smaller ``chunk_size``.
         devices: devices to shard the batch axis over (default: all local devices).
         progress: print a progress line per chunk (with several processes: process 0's).
         checkpoint: NPZ path; finished chunks are saved there atomically after each chunk and
@@ -248,9 +253,7 @@ def simulate_batch(
     params, config = _inputs(batch, config)
     axes, axes_key, size = batch_axes(params)
     devices = list(jax.local_devices() if devices is None else devices)
-    if chunk_size is None:
-        chunk_size = min(size, 256 if series else 1024)
-    chunk_size = min(_chunk_size(chunk_size), size)
+    chunk_size = DEFAULT_CHUNK if chunk_size is None else _chunk_size(chunk_size)
     chunk_size = -(-chunk_size // len(devices)) * len(devices)  # a multiple of the devices
     if not isinstance(fresh, bool):
         raise ValueError(f"fresh = {fresh!r}; allowed: True or False")

@@ -99,6 +99,28 @@ def test_second_batch_of_same_size_does_not_recompile():
     assert compiled._cache_size() == before == 1
 
 
+def test_one_compile_for_batches_of_100_256_and_1000():
+    """Every batch runs in chunks of one shape (padded), so batches of 100, 256 and 1,000
+    scenarios share one executable; and the padded scenarios change nothing."""
+    import jax
+
+    base = fj.preset("paper")
+    config = fj.Config(surface="pd", horizon=0.05, t_c=0.03, t_p=0.04, t_steady=0.045)
+    ranges = {"environment.k_e": (10.0, 1000.0), "plant.m": (0.0375, 0.0625)}
+    batches = [fj.sample(base, ranges, n=n, seed=n) for n in (100, 256, 1000)]
+    results = [fj.simulate_batch(b, config) for b in batches]
+    axes, axes_key, _ = fj.batch_axes(batches[0].params)
+    treedef = jax.tree_util.tree_structure(batches[0].params)
+    compiled = fj._batch._compiled(axes_key, treedef, config, False, ("g", "alpha"))
+    assert compiled._cache_size() == 1
+    for batch, result in zip(batches, results):
+        assert result.metrics.rmse.shape == (batch.size,)
+    alone = fj.simulate(
+        fj._scenarios.set_values(base, {k: v[99] for k, v in batches[0].values.items()}), config
+    )
+    assert results[0].metrics.rmse[99] == pytest.approx(float(alone.metrics.rmse), rel=1e-12)
+
+
 def test_chunked_equals_unchunked():
     base = fj.preset("paper")
     config = fj.Config(surface="pi_lambda_d_mu", horizon=1.0, t_c=0.5, t_p=0.7, t_steady=0.9)

@@ -53,7 +53,7 @@ def test_bench_smallest_configuration(tmp_path):
     data = json.loads(out.read_text())
     assert set(data) >= {
         "machine", "load_average_before", "load_average_after", "n_steps", "plan",
-        "throughput", "reference", "gradient", "floors", "targets",
+        "throughput", "reference", "gradient", "floors", "targets", "compiles",
     }  # fmt: skip
     assert data["n_steps"] == 100
     assert data["machine"]["devices"] and data["machine"]["cpu_count"] >= 1
@@ -99,3 +99,8 @@ def test_bench_smallest_configuration(tmp_path):
     assert by_name["PD^mu x 256, float64, full memory: run"]["met"] is None  # not measured
     assert by_name["gradient of J, gl-full: time / primal"]["met"] is None  # 2, not 64
     assert by_name["trace + compile, PD^mu"]["met"] in (True, False)
+    # --quick counts PD's compiles: batches of 100, 256 and 1,000 share one executable
+    (counts,) = data["compiles"]
+    assert [r["size"] for r in counts["rows"]] == [100, 256, 1000]
+    assert counts["rows"][0]["compiles"] >= 1
+    assert by_name["compiles of simulate_batch, PD, batches 100, 256, 1000"]["met"] is True

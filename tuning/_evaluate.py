@@ -35,7 +35,7 @@ def evaluate(
     tuned = space.apply(np.asarray(z, dtype=np.float64), params)
     batched = _batched(tuned)
     if batched:
-        result = fj.simulate_batch(tuned, config)
+        result = fj.simulate_batch(tuned, config, chunk_size=fj.batch_size(tuned))
     else:
         result = fj.simulate(tuned, config, series=False)
     m = _metrics_numpy(result)

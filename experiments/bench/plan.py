@@ -36,6 +36,7 @@ class Plan:
         ("pd", 1, "float64", "-", 1),  # the loop body without a fractional operator
         ("pd", 256, "float64", "-", 1),
         ("pd", 256, "float64", "-", ALL_CORES),
+        ("pd", 1024, "float64", "-", ALL_CORES),  # against the compiled scalar loop
     )
     gradient_surfaces: tuple[str, ...] = ("pd_mu",)
     gradient_methods: tuple[str, ...] = METHODS
@@ -48,6 +49,7 @@ class Plan:
     reference_repeats: int = 1
     micro: bool = True
     isolate: bool = True
+    compile_surfaces: tuple[str, ...] = ("pd", "pd_mu")  # simulate_batch of 100, 256, 1000
 
     def throughput_specs(self) -> list[tuple]:
         """(surface, size, dtype, method, devices) of every throughput row."""
@@ -86,6 +88,7 @@ QUICK = Plan(
     gradient_repeats=1,
     max_repeat_s=3.0,
     micro=False,
+    compile_surfaces=("pd",),
 )
 FULL = Plan(
     surfaces=tuple(fj.SURFACES),

@@ -9,6 +9,7 @@ from collections.abc import Callable
 
 from ..common import enable_x64
 from .batch import Row, add_speedup, bench_row, child_row, reference_time
+from .compiles import compile_counts
 from .floors import floors
 from .gradient import child_gradient_row, gradient_row, relative
 from .machine import load_average, machine, quiet
@@ -123,6 +124,12 @@ def run_suite(plan: Plan, log: Callable[[str], None] = quiet) -> dict:
         relative(gradient)
         log(GRADIENT.line(row))
 
+    compiles = [compile_counts(surface) for surface in plan.compile_surfaces]
+    for counts in compiles:
+        log(
+            f"simulate_batch compiles, {counts['surface']}, chunk {counts['chunk']}: "
+            + ", ".join(f"{r['size']}: {r['compiles']}" for r in counts["rows"])
+        )
     floor_rows = floors(throughput, n_steps, horizon=plan.horizon, micro=plan.micro)
     result = {
         "machine": machine(),
@@ -135,6 +142,7 @@ def run_suite(plan: Plan, log: Callable[[str], None] = quiet) -> dict:
         "reference": reference,
         "gradient": gradient,
         "floors": floor_rows,
+        "compiles": compiles,
     }
     result["targets"] = targets(result)
     return result

@@ -7,10 +7,11 @@ import numpy as np
 from .settings import label
 from .tables import where
 
-TARGET_RUN_S = 0.5
-TARGET_SPEEDUP = 250.0
+TARGET_RUN_S = 0.1  # PD^mu x 256, full-memory accuracy
+TARGET_SPEEDUP = 250.0  # the same, against the NumPy loop
+TARGET_PEER = 3.0  # PD x 1,024 against the compiled scalar loop, one scenario per core
 TARGET_GRAD_RATIO = 5.0
-TARGET_GRAD_BYTES = 2e9
+TARGET_GRAD_BYTES = 1e9
 TARGET_COMPILE_S = 10.0
 
 
@@ -63,6 +64,22 @@ def targets(result: dict) -> list[dict]:
             "{:.0f}x",
         )
     )
+    peer = _best_row(result["throughput"], surface="pd", batch=1024, dtype="float64")
+    ratio = peer.get("peer_speedup") if peer else None
+    place = where(peer) if peer else "not run (needs pd, batch 1024, float64)"
+    if peer and ratio is None:
+        place += " (no compiled peer: install the bench extra)"
+    out.append(
+        _target(
+            "PD x 1024, float64: throughput / compiled scalar loop (one scenario per core)",
+            f">= {TARGET_PEER:.0f}x",
+            ratio,
+            ratio is not None and ratio >= TARGET_PEER,
+            place,
+            full_run,
+            "{:.2f}x",
+        )
+    )
     grads = [r for r in result["gradient"] if r.get("mode") != "primal" and "x_primal" in r]
     for method in dict.fromkeys(r["method"] for r in grads):
         pick = min((r for r in grads if r["method"] == method), key=lambda r: r["x_primal"])
@@ -75,9 +92,8 @@ def targets(result: dict) -> list[dict]:
             _target(name, goal, ratio, ratio <= TARGET_GRAD_RATIO, place, verdict, "{:.2f}x")
         )
         ok = rss * 2**20 <= TARGET_GRAD_BYTES
-        out.append(
-            _target("  the same: peak RSS", "<= 2 GB", rss, ok, place, verdict, "{:.0f} MiB")
-        )
+        goal = f"<= {TARGET_GRAD_BYTES / 1e9:.0f} GB"
+        out.append(_target("  the same: peak RSS", goal, rss, ok, place, verdict, "{:.0f} MiB"))
     for surface in dict.fromkeys(r["surface"] for r in result["throughput"]):
         rows = [r for r in result["throughput"] if r["surface"] == surface and "compile_s" in r]
         if not rows:
@@ -94,6 +110,21 @@ def targets(result: dict) -> list[dict]:
                 place,
                 True,
                 "{:.2f} s",
+            )
+        )
+    for counts in result.get("compiles", []):
+        rows = counts["rows"]
+        later = sum(r["compiles"] for r in rows[1:])
+        sizes = ", ".join(str(r["size"]) for r in rows)
+        out.append(
+            _target(
+                f"compiles of simulate_batch, {label(counts['surface'])}, batches {sizes}",
+                "one (none after the first)",
+                later,
+                rows[0]["compiles"] >= 1 and later == 0,
+                f"chunk {counts['chunk']}; first batch {rows[0]['compiles']} compile(s)",
+                True,
+                "{} after the first",
             )
         )
     return out

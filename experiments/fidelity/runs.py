@@ -67,8 +67,8 @@ class Runner:
         if not scenarios:
             return [], []
         size = len(scenarios)
-        # simulate_batch clips its chunk to the batch: pad to whole chunks (repeating the last
-        # scenario) so that every call has the same shape and reuses the one compile
+        # whole chunks (repeating the last scenario): every call has the same shape and
+        # reuses the one compile, and n_runs counts what was simulated
         padded = -(-size // self.chunk) * self.chunk
         scenarios = list(scenarios) + [scenarios[-1]] * (padded - size)
         result = fj.simulate_batch(
