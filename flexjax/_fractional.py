@@ -14,8 +14,9 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+from jax.ad_checkpoint import checkpoint_name
 
-from ._operator import FractionalOperator
+from ._operator import BLOCK_SUMS, FractionalOperator
 
 
 def gl_weights(order, n: int, dtype=None):
@@ -46,7 +47,9 @@ class GrunwaldLetnikov(FractionalOperator):
     s is known when the block starts: it is one product of a constant (B x (N_h - 1))
     Toeplitz slab of weights with the reversed history, done once per block (a matrix
     product under ``vmap``). The part inside the block is a (B x B) triangular sum per
-    step. Per step nothing of length N_h is read or copied.
+    step. Per step nothing of length N_h is read, written or carried: the steps of a
+    block see only (old part, block samples); the block's samples enter the history when
+    the next block begins.
 
     State: (reversed full history, values of the old part for this block, block samples).
     """
@@ -76,13 +79,14 @@ class GrunwaldLetnikov(FractionalOperator):
         """The reversed history (state) and the weights: the slab, n_orders x B x (N_h - 1)."""
         n_history, block = config.n_history, config.block_size
         n_old = max(n_history - 1, 1)
-        state = (n_total + n_old + block * (n_orders + 1)) * itemsize
+        state = (n_total + max(n_old, block) + block * (n_orders + 1)) * itemsize
         weights = block * n_old + block * block + max(n_history, block + 1)
         return state, n_orders * weights * itemsize
 
     def init(self):
         """Zero history, zero old part, empty block."""
-        history = jnp.zeros((self.n_total + self.n_old,), self.dtype)  # reversed, zero-padded
+        # reversed (sample k at n_total - 1 - k), zero-padded past the first sample
+        history = jnp.zeros((self.n_total + max(self.n_old, self.block),), self.dtype)
         return (
             history,
             jnp.zeros((self.block, self.n_ops), self.dtype),
@@ -90,17 +94,32 @@ class GrunwaldLetnikov(FractionalOperator):
         )
 
     def begin_block(self, state, start):
-        """The part of every sum of the block over the samples before ``start``."""
-        history, _, _ = state
+        """The samples of the block before (start - B, ..., start - 1) into the history,
+        then the part of every sum of this block over the samples before ``start``."""
+        history, _, previous = state
+        # at start = 0 the (zero) block lands in the zero padding
+        history = jax.lax.dynamic_update_slice_in_dim(
+            history, previous[::-1], self.n_total - start, 0
+        )
         recent_first = jax.lax.dynamic_slice_in_dim(history, self.n_total - start, self.n_old)
         old = (self.slab @ recent_first).reshape(self.n_ops, self.block).T
+        old = checkpoint_name(old, BLOCK_SUMS)  # kept by reverse mode, not recomputed
         return history, old, jnp.zeros((self.block,), self.dtype)
 
-    def step(self, state, sample, k, offset):
-        """Store the sample of step ``k`` (offset ``offset`` in its block); values at t_k."""
+    def split_state(self, state):
+        """The history stays out of the steps' carry."""
         history, old, in_block = state
-        history = jax.lax.dynamic_update_index_in_dim(history, sample, self.n_total - 1 - k, 0)
+        return history, (old, in_block)
+
+    def join_state(self, kept, stepped):
+        """The history and the steps' (old part, block samples)."""
+        return (kept, *stepped)
+
+    def step(self, state, sample, k, offset):
+        """Store the sample of step ``k`` (offset ``offset`` in its block); values at t_k.
+        ``state``: the (old part, block samples) of :meth:`split_state`."""
+        old, in_block = state
         in_block = jax.lax.dynamic_update_index_in_dim(in_block, sample, offset, 0)
         row = jax.lax.dynamic_index_in_dim(self.tri, offset, 0, keepdims=False)  # (B, n_ops)
         values = jax.lax.dynamic_index_in_dim(old, offset, 0, keepdims=False) + in_block @ row
-        return (history, old, in_block), values
+        return (old, in_block), values

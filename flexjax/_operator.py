@@ -13,6 +13,12 @@ from collections.abc import Sequence
 
 import jax.numpy as jnp
 
+BLOCK_SUMS = "flexjax_block_sums"
+"""The name (``jax.ad_checkpoint.checkpoint_name``) an operator gives to what its
+``begin_block`` computes for the whole block: reverse mode keeps these values instead of
+recomputing them when it replays a checkpointed block (the GL slab products are the bulk of
+a full-memory run's work, and their results are small)."""
+
 
 class FractionalOperator(abc.ABC):
     """Several fractional orders D^alpha_i of one signal, advanced inside the scan.
@@ -28,8 +34,10 @@ class FractionalOperator(abc.ABC):
         state = op.init()
         for start in range(0, n_total, block):          # one block
             state = op.begin_block(state, start)
+            kept, state = op.split_state(state)
             for offset in range(block):                 # one sample t_k, k = start + offset
                 state, values = op.step(state, f_k, k, offset)
+            state = op.join_state(kept, state)
 
     ``values[i]`` approximates D^alpha_i f(t_k) with f = 0 before t = 0. The state is any
     pytree of arrays whose shapes and dtypes never change.
@@ -83,6 +91,18 @@ class FractionalOperator(abc.ABC):
         """
         del start
         return state
+
+    def split_state(self, state) -> tuple[object, object]:
+        """``(kept, stepped)``: the part of the state the steps of a block leave alone and
+        the part they advance. ``kept`` stays out of the per-step carry of the scan (so a
+        long history is not carried, nor its cotangent in reverse mode, sample by sample);
+        the default keeps nothing out."""
+        return None, state
+
+    def join_state(self, kept, stepped):
+        """The state of :meth:`split_state`'s two parts, after the block's steps."""
+        del kept
+        return stepped
 
     @abc.abstractmethod
     def step(self, state, sample, k, offset) -> tuple[object, jnp.ndarray]:

@@ -8,6 +8,7 @@ observer and the impedance filter), guard, and the metric sums.
 
 from __future__ import annotations
 
+import functools
 from typing import NamedTuple
 
 import jax
@@ -18,6 +19,7 @@ from ._config import Config
 from ._impedance import ImpedanceState
 from ._memory import check_fits
 from ._metrics import Metrics, finalize, init_sums
+from ._operator import BLOCK_SUMS
 from ._operators import get_operator
 from ._params import Params
 from ._plant import PlantState, plant_constants
@@ -177,18 +179,24 @@ def _run(params: Params, config: Config, series: bool, zeros: tuple[str, ...] = 
     n_total = n_blocks * block  # samples past n_samples are padding, masked out below
     run = _setup(params, config, n_total, zeros)
 
+    operators = {"history_error": run.op_error, "history_rate": run.op_rate}
+    operators = {name: op for name, op in operators.items() if op is not None}
+
     def run_block(state: LoopState, samples: Sample):
+        """One block: each operator's block work, then the samples (what an operator keeps
+        out of the per-step carry, e.g. the GL history, rejoins its state after them)."""
         start = samples.k[0]
-        if run.op_error is not None:
-            state = state._replace(
-                history_error=run.op_error.begin_block(state.history_error, start)
-            )
-        if run.op_rate is not None:
-            state = state._replace(history_rate=run.op_rate.begin_block(state.history_rate, start))
-        return jax.lax.scan(lambda s, x: _step(run, s, x, series), state, samples)
+        kept = {}
+        for name, op in operators.items():
+            kept[name], stepped = op.split_state(op.begin_block(getattr(state, name), start))
+            state = state._replace(**{name: stepped})
+        state, outputs = jax.lax.scan(lambda s, x: _step(run, s, x, series), state, samples)
+        for name, op in operators.items():
+            state = state._replace(**{name: op.join_state(kept[name], getattr(state, name))})
+        return state, outputs
 
     if config.remat:
-        run_block = jax.checkpoint(run_block)
+        run_block = jax.checkpoint(run_block, policy=KEEP_BLOCK_SUMS)
     ks = jnp.arange(n_total)
     times = ks.astype(dtype) * jnp.asarray(config.dt, dtype)
     angle_d, rate_d, accel_d = desired_trajectory(times)
@@ -204,7 +212,7 @@ def _run(params: Params, config: Config, series: bool, zeros: tuple[str, ...] = 
         knot_weights=gains.time_weights(times) if timed else None,
     )
     samples = jax.tree.map(lambda a: a.reshape(n_blocks, block, *a.shape[1:]), samples)
-    final, outputs = jax.lax.scan(run_block, _initial_state(run, dtype), samples)
+    final, outputs = _scan_blocks(run_block, _initial_state(run, dtype), samples, config.remat)
     if series:
         outputs = jax.tree.map(
             lambda a: a.reshape(n_total, *a.shape[2:])[: config.n_samples], outputs
@@ -212,6 +220,38 @@ def _run(params: Params, config: Config, series: bool, zeros: tuple[str, ...] = 
     n_steady = config.n_samples - run.windows[2]
     metrics = finalize(final.sums, config.dt, config.horizon, n_steady, final.diverged)
     return Result(metrics, outputs)
+
+
+KEEP_BLOCK_SUMS = jax.checkpoint_policies.save_only_these_names(BLOCK_SUMS)
+
+
+def _scan_blocks(run_block, state, samples, remat: bool):
+    """The scan over blocks; with ``remat``, checkpointed at two levels: groups of about
+    sqrt(n_blocks) blocks (their input states are what reverse mode stores), each group
+    recomputed block by block, so reverse mode holds ~2 sqrt(n_blocks) block states
+    instead of n_blocks (the forward values are the same); the operators' block sums
+    (``BLOCK_SUMS``) are kept at both levels, not recomputed."""
+    n_blocks = samples.k.shape[0]
+    size = max(int(round(n_blocks**0.5)), 1)
+    n_groups = n_blocks // size
+    if not remat or n_groups < 2:
+        return jax.lax.scan(run_block, state, samples)
+
+    @functools.partial(jax.checkpoint, policy=KEEP_BLOCK_SUMS)
+    def run_group(state, group):
+        return jax.lax.scan(run_block, state, group)
+
+    cut = n_groups * size
+    head = jax.tree.map(lambda a: a[:cut].reshape(n_groups, size, *a.shape[1:]), samples)
+    state, outputs = jax.lax.scan(run_group, state, head)
+    if cut < n_blocks:
+        tail = jax.tree.map(lambda a: a[cut:], samples)
+        state, rest = jax.lax.scan(run_block, state, tail)
+    if outputs is not None:
+        outputs = jax.tree.map(lambda a: a.reshape(cut, *a.shape[2:]), outputs)
+        if cut < n_blocks:
+            outputs = jax.tree.map(lambda a, b: jnp.concatenate([a, b]), outputs, rest)
+    return state, outputs
 
 
 _run_jit = jax.jit(_run, static_argnames=("config", "series", "zeros"))

@@ -147,8 +147,9 @@ def test_weight_gradient_in_order(alpha):
 
 def drive(make_op, signal, block):
     """Feed ``signal`` to the operator one sample at a time, as the scan of _simulate does:
-    ``begin_block`` at the first sample of each block of ``block`` samples (the operator is
-    built inside the same jit, so its weights are computed once)."""
+    ``begin_block`` at the first sample of each block of ``block`` samples, the steps on the
+    part ``split_state`` gives them (the operator is built inside the same jit, so its
+    weights are computed once)."""
 
     @jax.jit
     def run(signal):
@@ -158,7 +159,9 @@ def drive(make_op, signal, block):
         def body(state, xs):
             k, x = xs
             state = jax.lax.cond(k % block == 0, lambda s: op.begin_block(s, k), lambda s: s, state)
-            return op.step(state, x, k, k % block)
+            kept, stepped = op.split_state(state)
+            stepped, values = op.step(stepped, x, k, k % block)
+            return op.join_state(kept, stepped), values
 
         return jax.lax.scan(body, op.init(), (ks, signal))[1]
 

@@ -102,8 +102,9 @@ def test_block_interface_equals_blocked_gl():
 
     def blocked(op):
         def run_block(state, xs):
-            state = op.begin_block(state, xs[0][0])
-            return jax.lax.scan(lambda s, x: op.step(s, x[2], x[0], x[1]), state, xs)
+            kept, state = op.split_state(op.begin_block(state, xs[0][0]))
+            state, values = jax.lax.scan(lambda s, x: op.step(s, x[2], x[0], x[1]), state, xs)
+            return op.join_state(kept, state), values
 
         ks = jnp.arange(n_total).reshape(-1, block)
         offsets = jnp.tile(jnp.arange(block), (n_total // block, 1))
