@@ -79,14 +79,14 @@ class GrunwaldLetnikov(FractionalOperator):
         """The reversed history (state) and the weights: the slab, n_orders x B x (N_h - 1)."""
         n_history, block = config.n_history, config.block_size
         n_old = max(n_history - 1, 1)
-        state = (n_total + max(n_old, block) + block * (n_orders + 1)) * itemsize
+        state = (n_total + block + block * (n_orders + 1)) * itemsize
         weights = block * n_old + block * block + max(n_history, block + 1)
         return state, n_orders * weights * itemsize
 
     def init(self):
         """Zero history, zero old part, empty block."""
-        # reversed (sample k at n_total - 1 - k), zero-padded past the first sample
-        history = jnp.zeros((self.n_total + max(self.n_old, self.block),), self.dtype)
+        # reversed (sample k at n_total - 1 - k), one block of room past the first sample
+        history = jnp.zeros((self.n_total + self.block,), self.dtype)
         return (
             history,
             jnp.zeros((self.block, self.n_ops), self.dtype),
@@ -97,11 +97,13 @@ class GrunwaldLetnikov(FractionalOperator):
         """The samples of the block before (start - B, ..., start - 1) into the history,
         then the part of every sum of this block over the samples before ``start``."""
         history, _, previous = state
-        # at start = 0 the (zero) block lands in the zero padding
+        # at start = 0 the (zero) block lands in the room past the first sample
         history = jax.lax.dynamic_update_slice_in_dim(
             history, previous[::-1], self.n_total - start, 0
         )
-        recent_first = jax.lax.dynamic_slice_in_dim(history, self.n_total - start, self.n_old)
+        # zeros before t = 0, padded here only (the carried history stays n_total + B long)
+        padded = jnp.concatenate([history[: self.n_total], jnp.zeros((self.n_old,), self.dtype)])
+        recent_first = jax.lax.dynamic_slice_in_dim(padded, self.n_total - start, self.n_old)
         old = (self.slab @ recent_first).reshape(self.n_ops, self.block).T
         old = checkpoint_name(old, BLOCK_SUMS)  # kept by reverse mode, not recomputed
         return history, old, jnp.zeros((self.block,), self.dtype)

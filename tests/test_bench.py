@@ -82,7 +82,7 @@ def test_bench_smallest_configuration(tmp_path):
     assert primal["batch"] == grad["batch"] == 2 and primal["x_primal"] == 1.0
     assert len(primal["value"]) == 1 and len(grad["value"]) == 6
     assert grad["finite"] and np.all(np.isfinite(grad["value"])) and grad["x_primal"] > 0
-    assert grad["peak_rss_MiB"] > 0 and grad["remat"] is True
+    assert grad["peak_rss_MiB"] > 0 and grad["remat"] is True and grad["executable_MiB"] > 0
     assert grad["value"][2] == 0.0  # PD has no mu
 
     floors = data["floors"]

@@ -65,6 +65,9 @@ def gradient_row(
     transform = {"primal": lambda f: f, "grad": jax.grad, "jacfwd": jax.jacfwd}[mode]
     rss_before = maxrss_mib()
     compiled, trace_s, compile_s = compile_ahead(jax.jit(transform(cost)), theta, params)
+    memory = compiled.memory_analysis()
+    working = memory.temp_size_in_bytes + memory.argument_size_in_bytes
+    working += memory.output_size_in_bytes
     best, runs, out = best_of(lambda: compiled(theta, params), repeats, max_repeat_s)
     peak = maxrss_mib()
     value = np.atleast_1d(np.asarray(out, np.float64))
@@ -82,6 +85,7 @@ def gradient_row(
         "runs": runs,
         "peak_rss_MiB": peak,
         "rss_delta_MiB": peak - rss_before,
+        "executable_MiB": working / 2**20,
         "value": value.tolist(),
         "finite": bool(np.all(np.isfinite(value))),
     }

@@ -51,6 +51,7 @@ COLUMNS = {
     "mode": ("mode", "<6", "{}"),
     "x_primal": ("x primal", ">8", "{:.2f}"),
     "rss_delta_MiB": ("RSS+[MiB]", ">9", "{:.0f}"),
+    "executable_MiB": ("XLA[MiB]", ">8", "{:.0f}"),
     "J": ("J", ">7", "{:.4f}"),
     "grad_norm": ("|dJ|", ">8", "{:.3g}"),
     "rev_vs_fwd": ("rev-fwd", ">8", "{:.1e}"),
@@ -200,8 +201,8 @@ THROUGHPUT = Table(
 )
 GRADIENT = Table(
     columns(
-        "surface_text method mode batch compile_s run_s runs x_primal peak_rss_MiB "
-        "rss_delta_MiB J grad_norm rev_vs_fwd load_1min"
+        "surface_text method mode batch compile_s run_s runs x_primal executable_MiB "
+        "peak_rss_MiB rss_delta_MiB J grad_norm rev_vs_fwd load_1min"
     ),
     _gradient_view,
 )
@@ -267,7 +268,9 @@ def _gradient(result: dict) -> list[str]:
         "3. Gradients of J = mean(RMSE + RMSV) over the batch w.r.t. S_p, S_d, mu, k_s, k_st, "
         "L (L_free = L_contact), float64, 1 device (grad: reverse mode, blocks checkpointed; "
         "jacfwd: forward mode, 6 tangents; x primal: time / the primal J of the same batch; "
-        "rev-fwd: max |grad - jacfwd| / max |jacfwd|)",
+        "rev-fwd: max |grad - jacfwd| / max |jacfwd|; XLA: the executable's working "
+        "memory (temporaries + arguments + outputs, compiled.memory_analysis()); RSS: the "
+        "process's peak, which includes the compiler's own memory)",
     ]
     if not result["gradient"]:
         return [*lines, "(not run)"]

@@ -85,15 +85,21 @@ def targets(result: dict) -> list[dict]:
         pick = min((r for r in grads if r["method"] == method), key=lambda r: r["x_primal"])
         place = f"{pick['surface']} {method} {pick['mode']}, batch {pick['batch']}"
         verdict = pick["batch"] == 64 and full_run
-        ratio, rss = pick["x_primal"], pick["peak_rss_MiB"]
+        ratio, working = pick["x_primal"], pick.get("executable_MiB")
         name = f"gradient of J, {method}: time / primal"
         goal = f"<= {TARGET_GRAD_RATIO:.0f}x"
         out.append(
             _target(name, goal, ratio, ratio <= TARGET_GRAD_RATIO, place, verdict, "{:.2f}x")
         )
-        ok = rss * 2**20 <= TARGET_GRAD_BYTES
+        ok = working is not None and working * 2**20 <= TARGET_GRAD_BYTES
         goal = f"<= {TARGET_GRAD_BYTES / 1e9:.0f} GB"
-        out.append(_target("  the same: peak RSS", goal, rss, ok, place, verdict, "{:.0f} MiB"))
+        where_ = f"{place}; peak RSS {pick['peak_rss_MiB']:.0f} MiB with the compiler's memory"
+        out.append(
+            _target(
+                "  the same: working memory of the executable", goal, working, ok, where_,
+                verdict, "{:.0f} MiB",
+            )
+        )  # fmt: skip
     for surface in dict.fromkeys(r["surface"] for r in result["throughput"]):
         rows = [r for r in result["throughput"] if r["surface"] == surface and "compile_s" in r]
         if not rows:
