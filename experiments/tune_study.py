@@ -64,6 +64,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )  # fmt: skip
     parser.add_argument("--resume", action="store_true", help="keep the runs PATH holds")
     parser.add_argument("--no-progress", action="store_true", help="no progress lines")
+    options.add_processes(parser)
 
 
 def _check(args) -> list[str]:
@@ -82,6 +83,7 @@ def _check(args) -> list[str]:
 
 
 def _load(path: Path, resume: bool) -> dict:
+    """The study file (or a process's part file) to resume from, or an empty study."""
     if not (resume and path.exists()):
         return {"problems": {}}
     try:
@@ -100,12 +102,47 @@ def _save(path: Path, data: dict) -> None:
     fj.write_json_atomic(path, fj.json_ready(data))
 
 
+def _work(names, methods, seeds) -> list[tuple[str, str, int]]:
+    """Every (problem, method, seed) a study runs, in order (Adam once: it is
+    deterministic, its other seeds are copies of seed 0)."""
+    return [
+        (name, method, seed)
+        for name in names
+        for method in methods
+        for seed in range(seeds)
+        if not (method == "adam" and seed > 0)
+    ]
+
+
+def _runs_of(entry: dict, method: str) -> list:
+    return entry.get("methods", {}).get(method, {}).get("runs", [])
+
+
+def _merge(entry: dict, method: str, runs: list, seeds: int) -> None:
+    """``runs`` into the method's slot of ``entry``, by seed (Adam's copies filled in)."""
+    slot = entry["methods"].setdefault(
+        method, {"uses_gradient": tu.USES_GRADIENT[method], "runs": []}
+    )
+    by_seed = {r["seed"]: r for r in [*slot["runs"], *runs]}
+    if method == "adam" and 0 in by_seed:
+        by_seed.update({s: {**by_seed[0], "seed": s} for s in range(1, seeds) if s not in by_seed})
+    slot["runs"] = [by_seed[s] for s in sorted(by_seed)]
+
+
 def run(args) -> int:
     names = _check(args)
+    launched = options.join_processes(args)  # the options are checked: start the processes
+    if launched is not None:
+        return launched
     enable_x64()
+    import jax
+
     path = Path(args.json)
     path.parent.mkdir(parents=True, exist_ok=True)
     data = _load(path, args.resume)
+    n_proc, rank, main = jax.process_count(), jax.process_index(), fj.is_main_process()
+    part = Path(fj.process_checkpoint(path)) if n_proc > 1 else None  # this process's runs
+    mine = _load(part, args.resume) if part else {"problems": {}}
     data["run"] = {
         "command": "flexjax tune-study " + " ".join(sys.argv[2:]),
         "seeds": args.seeds,
@@ -113,10 +150,12 @@ def run(args) -> int:
         "cost_model": tu.GRADIENT_COST,
         "tuning_config": fj.config_to_dict(tu.TUNING_CONFIG),
         "report_config": fj.config_to_dict(tu.REPORT_CONFIG),
-        "jax": __import__("jax").__version__,
-        "devices": [str(d) for d in __import__("jax").devices()],
+        "jax": jax.__version__,
+        "devices": [str(d) for d in jax.devices()],
+        "processes": n_proc,
     }
     start = time.perf_counter()
+    work = _work(names, args.methods, args.seeds)
     for name in names:
         default = tu.problem(name).budget
         prob = tu.problem(name, budget=max(int(round(default * args.budget_scale)), 16))
@@ -130,30 +169,41 @@ def run(args) -> int:
             n_scenarios=prob.objective.n_scenarios,
         )
         data["problems"][name] = entry
+        own = mine["problems"].setdefault(name, {"budget": prob.budget, "methods": {}})
+        if own.get("budget") != prob.budget:
+            own.update(budget=prob.budget, methods={})
+        for index, (problem, method, seed) in enumerate(work):
+            # run r of the study is process r % N's, whatever is already done
+            if problem != name or index % n_proc != rank:
+                continue
+            done = {r["seed"] for r in [*_runs_of(entry, method), *_runs_of(own, method)]}
+            if seed in done:
+                continue
+            result = tu.run_method(prob, method, seed)
+            _merge(entry, method, [result], args.seeds)
+            _merge(own, method, [result], args.seeds)
+            _save(part if part else path, mine if part else data)
+            if not args.no_progress:
+                who = f" (process {rank} of {n_proc})" if part else ""
+                print(
+                    f"[{time.perf_counter() - start:6.0f} s] {name} {method} seed {seed}{who}: "
+                    f"J {result['J']:.5f} in {result['wall_s']:.1f} s, {result['sims']} sims",
+                    file=sys.stderr, flush=True,
+                )  # fmt: skip
+        for other in fj.gather_objects(own["methods"]) if part else []:
+            for method, slot in other.items():
+                _merge(entry, method, slot["runs"], args.seeds)
         for method in args.methods:
-            slot = entry["methods"].setdefault(
-                method, {"uses_gradient": tu.USES_GRADIENT[method], "runs": []}
-            )
-            done = {r["seed"] for r in slot["runs"]}
-            for seed in range(args.seeds):
-                if seed in done:
-                    continue
-                if method == "adam" and slot["runs"]:  # deterministic: the same run
-                    slot["runs"].append({**slot["runs"][0], "seed": seed})
-                    continue
-                result = tu.run_method(prob, method, seed)
-                slot["runs"].append(result)
-                _save(path, data)
-                if not args.no_progress:
-                    print(
-                        f"[{time.perf_counter() - start:6.0f} s] {name} {method} seed {seed}: "
-                        f"J {result['J']:.5f} in {result['wall_s']:.1f} s, {result['sims']} sims",
-                        file=sys.stderr, flush=True,
-                    )  # fmt: skip
-        _reference(entry, prob, args, start)
-        entry["summary"] = tu.summarize_problem(entry)
-        _save(path, data)
-        plot_problem(entry, name, path.with_name(f"{path.stem}_{name}.png"))
+            _merge(entry, method, [], args.seeds)
+        if main:
+            _reference(entry, prob, args, start)
+            entry["summary"] = tu.summarize_problem(entry)
+            _save(path, data)
+            plot_problem(entry, name, path.with_name(f"{path.stem}_{name}.png"))
+    if not main:
+        fj.sync_processes("tune-study: written")
+        part.unlink(missing_ok=True)
+        return 0
     if any(n in tu.SWEEP for n in data["problems"]):
         plot_sweep(data, path.with_name(f"{path.stem}_sweep.png"))
     data["run"]["wall_s"] = time.perf_counter() - start
@@ -161,6 +211,9 @@ def run(args) -> int:
     print(format_summary(data))
     markdown = fj.write_text_atomic(path.with_suffix(".md"), format_markdown(data))
     print(f"wrote {path}, {markdown} and the figures beside them")
+    if part:
+        fj.sync_processes("tune-study: written")
+        part.unlink(missing_ok=True)
     return 0
 
 

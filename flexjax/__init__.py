@@ -11,6 +11,7 @@ from ._batch import simulate_vmap as simulate_vmap
 from ._config import Config as Config
 from ._devices import use_host_devices as use_host_devices
 from ._distributed import check_coordinator as check_coordinator
+from ._distributed import gather_objects as gather_objects
 from ._distributed import gather_rows as gather_rows
 from ._distributed import is_main_process as is_main_process
 from ._distributed import process_checkpoint as process_checkpoint

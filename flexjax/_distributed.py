@@ -156,3 +156,24 @@ def gather_rows(tree):
 
     with _collective("the gathering of the results"):
         return multihost_utils.process_allgather(tree, tiled=True)
+
+
+def gather_objects(obj) -> list:
+    """Every process's ``obj`` (anything ``json`` writes: dicts, lists, numbers, strings),
+    in process order, on every process; ``[obj]`` for one process. For small results
+    (runs of a study, not arrays of scenarios: :func:`gather_rows` is for those); no shared
+    file system is needed."""
+    if jax.process_count() == 1:
+        return [obj]
+    import json
+
+    from jax.experimental import multihost_utils
+
+    data = np.frombuffer(json.dumps(obj).encode(), dtype=np.uint8)
+    with _collective("the gathering of the results"):
+        sizes = multihost_utils.process_allgather(np.array([data.size], np.int64))
+        padded = np.zeros(int(np.max(sizes)), np.uint8)
+        padded[: data.size] = data
+        rows = multihost_utils.process_allgather(padded)
+    return [json.loads(bytes(row[: int(n)]).decode()) for row, n in zip(rows, sizes.ravel())]
+

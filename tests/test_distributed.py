@@ -5,6 +5,7 @@ options of a run over processes are checked before any process starts."""
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import subprocess
@@ -107,6 +108,59 @@ def test_every_process_gets_every_row_of_a_batch_with_series(tmp_path):
             assert int(checkpoint["n_chunks"]) == 2
 
 
+SEARCH = """
+import flexjax as fj, tuning as tu
+base = fj.preset("paper")
+CONFIG = fj.Config(surface="pd_mu", fractional="soe", horizon=0.5, t_c=0.2, t_p=0.3,
+                   t_steady=0.4)
+SCENARIOS = fj.sample(base, {"plant.m": (0.03, 0.06), "environment.k_e": (10, 1e3)}, n=3,
+                      seed=2).params
+SPACE = tu.Space.create()
+OBJECTIVE = tu.Objective(SPACE, CONFIG, SCENARIOS)
+
+def run(checkpoint=None, share=False):
+    return tu.search(OBJECTIVE, SPACE.from_params(base), 90, tu.CMAES(popsize=10, seed=1),
+                     members_per_call=3, share_processes=share, progress=False,
+                     checkpoint=checkpoint)
+"""
+SEARCH_WORKER = (
+    """
+import sys, json, jax
+import flexjax as fj
+fj.start_processes(sys.argv[1], num_processes=2, process_id=int(sys.argv[2]))
+jax.config.update("jax_enable_x64", True)
+"""
+    + SEARCH
+    + """
+r = run(sys.argv[3] + "/c.npz", share=True)
+json.dump({"z": r.z.tolist(), "J": r.J, "history": [h["J"] for h in r.history]},
+          open(f"{sys.argv[3]}/s{jax.process_index()}.json", "w"))
+"""
+)
+
+
+@pytest.mark.slow
+def test_search_population_over_two_processes_equals_one_process(tmp_path):
+    """A robust CMA-ES population of 10 members x 3 scenarios in calls of 3 members: over
+    two processes (calls 0, 1 and 2, 3 (padded)) every step equals the one-process run with
+    the same members_per_call, bit for bit; each process keeps its own checkpoint."""
+    address, space = fj.local_coordinator(), {}
+    fj.run_local_processes(
+        [[sys.executable, "-c", SEARCH_WORKER, address, str(i), str(tmp_path)] for i in range(2)]
+    )
+    exec(SEARCH, space)
+    single = space["run"]()
+    assert len(single.history) == 3  # 90 simulations: 3 populations of 30
+    for rank in range(2):
+        got = json.loads((tmp_path / f"s{rank}.json").read_text())
+        assert got["J"] == single.J and got["z"] == single.z.tolist()
+        assert got["history"] == [h["J"] for h in single.history]
+        assert (tmp_path / f"c.process{rank}-of-2.npz").exists()
+    with pytest.raises(ValueError, match="members_per_call = 0; allowed"):
+        tu = space["tu"]
+        tu.search(space["OBJECTIVE"], np.zeros(6), 90, tu.CMAES(), members_per_call=0)
+
+
 def children(pid: int, n: int) -> dict[int, int]:
     """``{process id: pid}`` of the ``n`` workers that the launcher ``pid`` started."""
     listing = Path(f"/proc/{pid}/task/{pid}/children")
@@ -160,6 +214,40 @@ def test_killed_worker_is_one_error_line_and_the_rerun_resumes(tmp_path, monkeyp
         assert (work / name).read_bytes() == (ref / name).read_bytes(), name
     statuses = (ref / "r.csv").read_text()
     assert ",ok," in statuses and ",saturated," in statuses and ",diverged," in statuses
+
+
+STUDY = ["tune-study", "--json", "s.json", "--problems", "nominal_pd_mu", "--methods", "random",
+         "cma-es", "adam", "--seeds", "2", "--budget-scale", "0.02", "--reference-factor", "0",
+         "--no-progress"]  # fmt: skip
+
+
+@pytest.mark.slow
+def test_tune_study_seeds_over_two_processes_equal_one_process(tmp_path):
+    """The runs of a study are shared out (run r to process r % N) and gathered: every run
+    of two processes equals the run of one process bit for bit (J, gains, simulations);
+    process 0 writes the study, the per-process files are gone, and a rerun with --resume
+    runs nothing again."""
+    one, two = folder(tmp_path, "one"), folder(tmp_path, "two")
+    code, _, err = finish(flexjax(STUDY, one))
+    assert code == 0, err
+    code, _, err = finish(flexjax([*STUDY, "--local-processes", "2"], two))
+    assert code == 0, err
+    a, b = (json.loads((f / "s.json").read_text()) for f in (one, two))
+    assert b["run"]["processes"] == 2 and a["run"]["processes"] == 1
+    runs_a = a["problems"]["nominal_pd_mu"]["methods"]
+    runs_b = b["problems"]["nominal_pd_mu"]["methods"]
+    assert set(runs_a) == set(runs_b) == {"random", "cma-es", "adam"}
+    for method, slot in runs_a.items():
+        assert [r["seed"] for r in slot["runs"]] == [0, 1]
+        for ra, rb in zip(slot["runs"], runs_b[method]["runs"]):
+            assert (ra["J"], ra["sims"], ra["gains"]) == (rb["J"], rb["sims"], rb["gains"])
+    assert not list(two.glob("s.process*"))
+    code, _, err = finish(flexjax([*STUDY, "--local-processes", "2", "--resume"], two))
+    assert code == 0, err
+    again = json.loads((two / "s.json").read_text())["problems"]["nominal_pd_mu"]["methods"]
+    assert [r["wall_s"] for r in again["random"]["runs"]] == [
+        r["wall_s"] for r in runs_b["random"]["runs"]
+    ]
 
 
 def test_launcher_kills_the_others_and_names_the_failed_process(tmp_path, capsys):

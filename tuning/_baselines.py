@@ -26,6 +26,7 @@ import time
 from pathlib import Path
 from typing import NamedTuple
 
+import jax
 import numpy as np
 
 import flexjax as fj
@@ -46,8 +47,33 @@ class SearchResult:
     method: str
 
 
-def _population(objective: Objective, Z: np.ndarray):
-    values, aux = objective.jitted.population(np.asarray(Z, dtype=np.float64))
+def _population(
+    objective: Objective, Z: np.ndarray, members_per_call: int | None = None, share=False
+):
+    """J and aux of every member of ``Z``: in one batched call, or in calls of
+    ``members_per_call`` members (the last padded with copies of the last member). With
+    ``share`` and several processes (``jax.distributed``), process i makes calls
+    i m ... (i + 1) m - 1 (m = ceil(calls / N); default ``members_per_call``: ceil(P / N))
+    and every process gets every member's values (``flexjax.gather_rows``): each call is
+    the one-process run's call with the same ``members_per_call``, so the values are the
+    same bit for bit."""
+    Z = np.asarray(Z, dtype=np.float64)
+    n_proc = jax.process_count() if share else 1
+    if members_per_call is None and n_proc == 1:
+        values, aux = objective.jitted.population(Z)
+    else:
+        size = len(Z)
+        per = members_per_call or -(-size // n_proc)
+        calls = -(-size // per)
+        own = -(-calls // n_proc)  # calls of each process
+        first = (jax.process_index() if share else 0) * own
+        parts = []
+        for call in range(first, first + own):
+            index = np.minimum(np.arange(call * per, (call + 1) * per), size - 1)
+            parts.append(jax.device_get(objective.jitted.population(Z[index])))
+        rows = jax.tree.map(lambda *a: np.concatenate(a), *parts)
+        rows = fj.gather_rows(rows) if n_proc > 1 else rows
+        values, aux = jax.tree.map(lambda a: a[:size], rows)
     values = np.asarray(values, dtype=np.float64)
     return np.where(np.isfinite(values), values, objective.penalty), aux
 
@@ -185,6 +211,8 @@ def search(
     checkpoint: str | Path | None = None,
     resume: bool = False,
     progress: bool = True,
+    members_per_call: int | None = None,
+    share_processes: bool = False,
 ) -> SearchResult:
     """Minimise J from ``z0`` with ``method`` within ``budget`` simulations.
 
@@ -199,7 +227,26 @@ def search(
             search's (other method settings, objective, start or budget) raises ``ValueError``
             naming it.
         progress: print a progress line to stderr.
+        members_per_call: evaluate each population in calls of this many members (default:
+            all in one call).
+        share_processes: with ``jax.distributed`` started, every process calls ``search``
+            with the same arguments and the processes share the calls of every population
+            (default ``members_per_call``: one share each); every process takes the same
+            steps, and a run over N processes equals a one-process run with the same
+            ``members_per_call`` bit for bit. Default False: each process runs a search of
+            its own (as ``flexjax tune-study`` shares out its runs). With several processes
+            each keeps its own checkpoint (``flexjax.process_checkpoint``).
     """
+    if members_per_call is not None and not (
+        isinstance(members_per_call, (int, np.integer))
+        and not isinstance(members_per_call, bool)
+        and members_per_call >= 1
+    ):
+        raise ValueError(
+            f"members_per_call = {members_per_call!r}; allowed: None or an integer >= 1"
+        )
+    if checkpoint is not None:
+        checkpoint = fj.process_checkpoint(checkpoint)
     z0 = np.asarray(z0, dtype=np.float64)
     cost = method.popsize * objective.n_scenarios
     gradient = hasattr(method, "prepare")  # a method that also takes gradients
@@ -225,7 +272,7 @@ def search(
                 if value < best_J:
                     best_J = value
             Z = method.ask(state, best_z, first=not history)
-            values, aux = _population(objective, Z)
+            values, aux = _population(objective, Z, members_per_call, share_processes)
             i = int(np.argmin(values))
             improved = values[i] < best_J
             state = method.tell(state, Z, values, improved=improved)
