@@ -176,4 +176,3 @@ def gather_objects(obj) -> list:
         padded[: data.size] = data
         rows = multihost_utils.process_allgather(padded)
     return [json.loads(bytes(row[: int(n)]).decode()) for row, n in zip(rows, sizes.ravel())]
-
