@@ -76,10 +76,13 @@ class GrunwaldLetnikov(FractionalOperator):
 
     @classmethod
     def memory_bytes(cls, n_orders, *, config, n_total, itemsize):
-        """The reversed history (state) and the weights: the slab, n_orders x B x (N_h - 1)."""
+        """Per scenario: the reversed history, the block's sums and samples (the state), and
+        the zero-padded history that ``begin_block`` reads (a temporary as long as the
+        history plus N_h - 1); shared: the weights, the slab n_orders x B x (N_h - 1)."""
         n_history, block = config.n_history, config.block_size
         n_old = max(n_history - 1, 1)
-        state = (n_total + block + block * (n_orders + 1)) * itemsize
+        padded = n_total + n_old
+        state = (n_total + block + block * (n_orders + 1) + padded) * itemsize
         weights = block * n_old + block * block + max(n_history, block + 1)
         return state, n_orders * weights * itemsize
 

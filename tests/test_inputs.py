@@ -185,7 +185,9 @@ def test_memory_estimate_counts_the_gl_slab_and_series():
     n_total, n_old = 10_100, 10_000  # 10,001 samples padded to blocks of 100
     assert per_scenario["series"] == 2 * 14 * n_total * 8
     assert shared["gl operator weights"] >= 2 * 100 * n_old * 8  # mu and 1 - mu slabs
-    assert per_scenario["gl operator state"] >= 2 * (n_total + n_old) * 8
+    # per signal: the carried history (n_total + one block) and the zero-padded history
+    # that begin_block reads (n_total + n_old)
+    assert per_scenario["gl operator state"] >= 2 * ((n_total + 100) + (n_total + n_old)) * 8
     _, batched = fj._memory.run_bytes(fj.Config(surface="pd_mu"), series_values=0,
                                       batched_orders=True)  # fmt: skip
     assert batched["series"] == 0 and batched["gl operator weights"] > 0
