@@ -65,6 +65,10 @@ class Config:
         block_size: samples per block of the scan: GL sums over samples older than the block
             are one matrix product per block; also the checkpointing unit of reverse mode.
         remat: checkpoint each block for reverse-mode differentiation (bounded memory).
+        remat_groups: with ``remat``, also checkpoint groups of ~sqrt(n_blocks) blocks:
+            reverse mode then stores ~2 sqrt(n_blocks) block states instead of n_blocks (for
+            full-memory GL on 64 scenarios: 341 MiB instead of 1.1 GB) and replays the loop
+            body once more (measured 6.7x instead of 4.9x the primal).
     """
 
     surface: str = "pd_mu"
@@ -88,6 +92,7 @@ class Config:
     smooth_sat: bool = False
     block_size: int = 100
     remat: bool = True
+    remat_groups: bool = True
 
     def __post_init__(self):
         for f in dataclasses.fields(self):
@@ -101,7 +106,7 @@ class Config:
         for name in ("impedance_angle", "surface_angle"):
             if getattr(self, name) not in ANGLE_CHOICES:
                 _fail(name, getattr(self, name), f"one of {list(ANGLE_CHOICES)}")
-        for name in ("smooth_sat", "remat"):
+        for name in ("smooth_sat", "remat", "remat_groups"):
             if not isinstance(getattr(self, name), bool):
                 _fail(name, getattr(self, name), "True or False")
         order = self.oustaloup_order

@@ -212,7 +212,8 @@ def _run(params: Params, config: Config, series: bool, zeros: tuple[str, ...] = 
         knot_weights=gains.time_weights(times) if timed else None,
     )
     samples = jax.tree.map(lambda a: a.reshape(n_blocks, block, *a.shape[1:]), samples)
-    final, outputs = _scan_blocks(run_block, _initial_state(run, dtype), samples, config.remat)
+    groups = config.remat and config.remat_groups
+    final, outputs = _scan_blocks(run_block, _initial_state(run, dtype), samples, groups)
     if series:
         outputs = jax.tree.map(
             lambda a: a.reshape(n_total, *a.shape[2:])[: config.n_samples], outputs
@@ -225,8 +226,8 @@ def _run(params: Params, config: Config, series: bool, zeros: tuple[str, ...] = 
 KEEP_BLOCK_SUMS = jax.checkpoint_policies.save_only_these_names(BLOCK_SUMS)
 
 
-def _scan_blocks(run_block, state, samples, remat: bool):
-    """The scan over blocks; with ``remat``, checkpointed at two levels: groups of about
+def _scan_blocks(run_block, state, samples, groups: bool):
+    """The scan over blocks; with ``groups``, checkpointed at two levels: groups of about
     sqrt(n_blocks) blocks (their input states are what reverse mode stores), each group
     recomputed block by block, so reverse mode holds ~2 sqrt(n_blocks) block states
     instead of n_blocks (the forward values are the same); the operators' block sums
@@ -234,7 +235,7 @@ def _scan_blocks(run_block, state, samples, remat: bool):
     n_blocks = samples.k.shape[0]
     size = max(int(round(n_blocks**0.5)), 1)
     n_groups = n_blocks // size
-    if not remat or n_groups < 2:
+    if not groups or n_groups < 2:
         return jax.lax.scan(run_block, state, samples)
 
     @functools.partial(jax.checkpoint, policy=KEEP_BLOCK_SUMS)

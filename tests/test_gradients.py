@@ -122,3 +122,26 @@ def test_forward_equals_reverse(exact_case):
     fwd = exact_case[0]
     rev = np.asarray(jax.jit(jax.jacrev(cost(EXACT)))(jnp.asarray(X0)))
     np.testing.assert_allclose(rev, fwd, rtol=1e-10, atol=1e-16)
+
+
+def test_grouped_checkpoints_change_neither_values_nor_gradients():
+    """Checkpointing groups of blocks (Config.remat_groups) only changes what reverse mode
+    stores: the same forward values bit for bit, the same gradient to rounding. 3.5 s of
+    full-memory GL: 36 blocks, groups of 6 (the layout of a 10 s run, smaller); and 3.1 s:
+    32 blocks, 5 groups of 6 plus 2 blocks outside any group."""
+    for horizon in (3.5, 3.1):
+        configs = [
+            fj.Config(horizon=horizon, t_c=1.0, t_p=2.0, t_steady=3.0, remat_groups=groups)
+            for groups in (True, False)
+        ]
+
+        def cost(x, config):
+            gains = PARAMS.gains.replace(mu=x[0], S_p=x[1])
+            m = fj.simulate(PARAMS.replace(gains=gains), config, series=False).metrics
+            return m.rmse + m.rmsv_V
+
+        x = jnp.array([0.6, 5.0])
+        values = [float(cost(x, c)) for c in configs]
+        assert values[0] == values[1]
+        grads = [np.asarray(jax.jit(jax.grad(cost), static_argnums=1)(x, c)) for c in configs]
+        np.testing.assert_allclose(grads[0], grads[1], rtol=1e-12)
