@@ -17,14 +17,17 @@ COLORS = {
 }  # fmt: skip
 
 
+def _summarized(data: dict):
+    """(name, entry, summary, J*) of every problem of the study that has its summary."""
+    for name, entry in data["problems"].items():
+        if entry.get("summary"):
+            yield name, entry, entry["summary"], entry["reference_J"]
+
+
 def format_summary(data: dict) -> str:
     """One block per problem: median J (min-max), regret, regret at equal wall clock."""
     lines = []
-    for name, entry in data["problems"].items():
-        summary = entry.get("summary")
-        if not summary:
-            continue
-        star = entry["reference_J"]
+    for name, entry, summary, star in _summarized(data):
         lines.append(
             f"\n{name} (d = {entry['dimension']}, budget {entry['budget']['sims']} sims, "
             f"{entry['gradient_mode']} mode; J* = {star:.5f}; equal wall clock "
@@ -136,11 +139,7 @@ def plot_sweep(data: dict, out: Path) -> Path:
 def format_markdown(data: dict) -> str:
     """The summary as Markdown tables (one per problem), for papers and docs."""
     out = []
-    for name, entry in data["problems"].items():
-        summary = entry.get("summary")
-        if not summary:
-            continue
-        star = entry["reference_J"]
+    for name, entry, summary, star in _summarized(data):
         seeds = max(len(m["runs"]) for m in entry["methods"].values())
         out.append(
             f"**{name}** (d = {entry['dimension']}, {entry['budget']['sims']} simulations, "

@@ -15,6 +15,7 @@ from ._distributed import gather_objects as gather_objects
 from ._distributed import gather_rows as gather_rows
 from ._distributed import is_main_process as is_main_process
 from ._distributed import process_checkpoint as process_checkpoint
+from ._distributed import process_share as process_share
 from ._distributed import start_processes as start_processes
 from ._distributed import sync_processes as sync_processes
 from ._files import atomic_path as atomic_path

@@ -14,7 +14,7 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from ._compile import compiler_options
 from ._config import Config
-from ._distributed import check_same_everywhere, gather_rows, process_checkpoint
+from ._distributed import check_same_everywhere, gather_rows, process_checkpoint, process_share
 from ._files import save_npz_atomic
 from ._fingerprint import fingerprint
 from ._memory import check_fits
@@ -264,8 +264,8 @@ def simulate_batch(
             "this process (jax.local_devices()): every process runs its own chunks"
         )
     n_chunks = -(-size // chunk_size)
-    own = -(-n_chunks // processes)  # the chunks of each process
-    first = rank * own
+    share = process_share(n_chunks)  # the chunks of this process
+    own, first = len(share), share.start
     layout = () if processes == 1 else (rank, processes, len(devices))
     if processes > 1:
         batch_digest = _fingerprint(params, config, series, chunk_size, processes)

@@ -90,6 +90,15 @@ def start_processes(
     return True
 
 
+def process_share(n_chunks: int) -> range:
+    """The chunks of a run shared by every process that this process runs: process i of N
+    takes i m, ..., (i + 1) m - 1 with m = ceil(n_chunks / N) (indices past n_chunks are the
+    caller's padding); ``range(n_chunks)`` for one process."""
+    per = -(-n_chunks // jax.process_count())
+    first = jax.process_index() * per
+    return range(first, first + per)
+
+
 def is_main_process() -> bool:
     """Whether this is process 0 (the one that prints and writes reports)."""
     return jax.process_index() == 0

@@ -52,9 +52,9 @@ def _population(
 ):
     """J and aux of every member of ``Z``: in one batched call, or in calls of
     ``members_per_call`` members (the last padded with copies of the last member). With
-    ``share`` and several processes (``jax.distributed``), process i makes calls
-    i m ... (i + 1) m - 1 (m = ceil(calls / N); default ``members_per_call``: ceil(P / N))
-    and every process gets every member's values (``flexjax.gather_rows``): each call is
+    ``share`` and several processes (``jax.distributed``), each process makes its share of
+    the calls (``flexjax.process_share``; default ``members_per_call``: ceil(P / N)) and
+    every process gets every member's values (``flexjax.gather_rows``): each call is
     the one-process run's call with the same ``members_per_call``, so the values are the
     same bit for bit."""
     Z = np.asarray(Z, dtype=np.float64)
@@ -65,10 +65,8 @@ def _population(
         size = len(Z)
         per = members_per_call or -(-size // n_proc)
         calls = -(-size // per)
-        own = -(-calls // n_proc)  # calls of each process
-        first = (jax.process_index() if share else 0) * own
         parts = []
-        for call in range(first, first + own):
+        for call in fj.process_share(calls) if n_proc > 1 else range(calls):
             index = np.minimum(np.arange(call * per, (call + 1) * per), size - 1)
             parts.append(jax.device_get(objective.jitted.population(Z[index])))
         rows = jax.tree.map(lambda *a: np.concatenate(a), *parts)
