@@ -46,6 +46,7 @@ SERIES = (
     "sigma",
     "delta_hat",
     "contact",
+    "friction",
 )
 
 _DEG = math.pi / 180.0
@@ -147,6 +148,125 @@ def rk4_step(x, V, dt, plant, env, stick_threshold):
 
 
 # ---------------------------------------------------------------------------------------------
+# Block I as a hybrid system (the default integration): friction and wall as modes
+# ---------------------------------------------------------------------------------------------
+def mode_rhs(x, V, mode, plant, env):
+    """Right-hand side in the modes ``mode = (slip, wall)``: slip = ±1 sliding (friction
+    Γ_c·slip), 0 stuck (θ̈_l = 0); wall = 1 while the wall of (10) pushes the tip."""
+    slip, wall = mode
+    th_l, dth_l, th_t, dth_t = x
+    n, m, l = plant["n"], plant["m"], plant["l"]
+    delta = th_l - th_t
+    gamma_l = plant["K1"] * delta + plant["K3"] * delta**3
+    if slip == 0:
+        ddth_l = 0.0
+    else:
+        ddth_l = (
+            plant["K"] * n * V - plant["v"] * n * n * dth_l - n * plant["gamma_c"] * slip - gamma_l
+        ) / (plant["J"] * n * n)
+    f_e = 0.0
+    if wall:
+        f_e = env["k_e"] * l * (th_t - env["theta_c"]) + env["v_e"] * l * dth_t
+    ddth_t = (
+        gamma_l
+        - damping_coefficient(plant) * math.cos(plant["alpha"] * delta) * dth_t
+        - m * plant["g"] * l * math.cos(th_t)
+        - f_e * l
+    ) / (m * l * l)
+    return dth_l, ddth_l, dth_t, ddth_t
+
+
+def _rk4_modes(x, V, dt, mode, plant, env):
+    k1 = mode_rhs(x, V, mode, plant, env)
+    k2 = mode_rhs(tuple(a + 0.5 * dt * b for a, b in zip(x, k1)), V, mode, plant, env)
+    k3 = mode_rhs(tuple(a + 0.5 * dt * b for a, b in zip(x, k2)), V, mode, plant, env)
+    k4 = mode_rhs(tuple(a + dt * b for a, b in zip(x, k3)), V, mode, plant, env)
+    return tuple(
+        a + dt / 6.0 * (p + 2.0 * q + 2.0 * r + s) for a, p, q, r, s in zip(x, k1, k2, k3, k4)
+    )
+
+
+def _holding(x, V, plant):
+    """K V − Γ_l / n: the friction a stuck motor needs (θ̈_l = 0 in (4))."""
+    delta = x[0] - x[2]
+    return plant["K"] * V - (plant["K1"] * delta + plant["K3"] * delta**3) / plant["n"]
+
+
+def _events(x, x_end, V, mode, plant, env):
+    """The event functions that changed sign from ``x`` to ``x_end`` in ``mode``, each as a
+    function of the state, positive before the event."""
+    slip, wall = mode
+    found = []
+    if slip != 0 and slip * x_end[1] < 0.0:
+        found.append(("stop", lambda y: slip * y[1]))
+    if slip == 0 and abs(_holding(x_end, V, plant)) > plant["gamma_c"]:
+        exit_side = 1.0 if _holding(x_end, V, plant) > 0 else -1.0
+        found.append(("breakaway", lambda y: plant["gamma_c"] - exit_side * _holding(y, V, plant)))
+    wall_side = 1.0 if wall else -1.0
+    if wall_side * (x_end[2] - env["theta_c"]) < 0.0:
+        found.append(("wall", lambda y: wall_side * (y[2] - env["theta_c"])))
+    return found
+
+
+def hybrid_step(x, mode, V, dt, plant, env, max_events: int = 16):
+    """The plant over dt with V held, as a hybrid system: one RK4 step in the current modes;
+    where an event function changed sign, the event time is found by Illinois regula falsi
+    on the length of a fresh RK4 step from the start (so the state at the event is RK4's own;
+    the bracket's end just past the event is taken),
+    the mode switched there, and the rest of the step integrated the same way (any number
+    of events, up to ``max_events``)."""
+    slip, wall = mode
+    t = 0.0
+    for _ in range(max_events):
+        # the modes the state and voltage call for at this instant
+        hold = _holding(x, V, plant)
+        if slip == 0 and abs(hold) > plant["gamma_c"]:
+            slip = 1 if hold > 0 else -1
+        left = dt - t
+        x_end = _rk4_modes(x, V, left, (slip, wall), plant, env)
+        found = _events(x, x_end, V, (slip, wall), plant, env)
+        if not found:
+            return x_end, (slip, wall)
+        first, tau = None, math.inf
+        for name, g in found:
+            a, b = 0.0, left
+            ga, gb = g(x), g(x_end)
+            side = 0
+            for _ in range(200):
+                c = (a * gb - b * ga) / (gb - ga) if gb != ga else 0.5 * (a + b)
+                gc = g(_rk4_modes(x, V, c, (slip, wall), plant, env))
+                if gc < 0.0:
+                    b, gb = c, gc
+                    if side == -1:
+                        ga *= 0.5
+                    side = -1
+                else:
+                    a, ga = c, gc
+                    if side == 1:
+                        gb *= 0.5
+                    side = 1
+                if b - a <= 1e-15 * dt:
+                    break
+            # b is just past the event (g(b) < 0): the new mode starts where it is due, so a
+            # breakaway at a holding torque of exactly Gamma_c cannot stop again at once
+            if b < tau:
+                first, tau = name, b
+        x = list(_rk4_modes(x, V, tau, (slip, wall), plant, env))
+        if first == "stop":
+            x[1] = 0.0
+            hold = _holding(x, V, plant)
+            slip = 0 if abs(hold) <= plant["gamma_c"] else (1 if hold > 0 else -1)
+        elif first == "breakaway":
+            slip = 1 if _holding(x, V, plant) > 0 else -1
+        else:  # wall
+            x[2] = env["theta_c"]
+            wall = 1 - wall
+        x = tuple(x)
+        t += tau
+    raise RuntimeError(f"more than {max_events} events in one step")
+
+
+# ---------------------------------------------------------------------------------------------
 # Grünwald–Letnikov
 # ---------------------------------------------------------------------------------------------
 def gl_weights(alpha: float, n: int) -> np.ndarray:
@@ -187,6 +307,8 @@ def simulate_reference(
     surface_angle: str = "load",
     stick_threshold: float = 1e-6,
     schedule: tuple | None = None,
+    integration: str = "hybrid",
+    substeps: int = 1,
 ) -> dict[str, np.ndarray]:
     """Simulate the closed loop (Blocks I–III + sliding-mode inner loop) sample by sample.
 
@@ -210,7 +332,13 @@ def simulate_reference(
     surface_angle
         ``"load"`` (e = θ_l − θ_r) or ``"tip"`` (e = θ̂_t − θ_r) in the sliding surface.
     stick_threshold
-        |n θ̇_l| below which the motor counts as stopped in the Coulomb model (5).
+        |n θ̇_l| below which the motor counts as stopped in the Coulomb model (5) (paper
+        integration only).
+    integration
+        ``"hybrid"``: friction and wall as modes with their events located inside the step
+        (:func:`hybrid_step`); ``"paper"``: (5) and (10) evaluated in every RK4 stage.
+    substeps
+        plant steps of dt / substeps per sample (the controller still samples at dt).
     schedule
         ``(times, {gain: knot values})``: those gains piecewise linear in time through the
         knots (constant outside); a scheduled order blends one GL operator per knot,
@@ -220,7 +348,8 @@ def simulate_reference(
     -------
     dict of float64 arrays (``contact`` is bool) of length ``n_steps + 1``, keyed by the
     names of ``SERIES``: t, theta_d, theta_r, theta_l, theta_t, theta_t_hat, F_e, F_e_hat,
-    Gamma_l, u, V, sigma, delta_hat, contact.
+    Gamma_l, u, V, sigma, delta_hat, contact, friction (the friction mode: ±1 sliding, 0
+    stuck; for the paper integration, 0 below the stick threshold).
     """
     if surface not in SURFACES:
         raise ValueError(f"unknown surface {surface!r}; expected one of {SURFACES}")
@@ -228,6 +357,9 @@ def simulate_reference(
         raise ValueError(f"impedance_angle must be 'load' or 'tip', got {impedance_angle!r}")
     if surface_angle not in ("load", "tip"):
         raise ValueError(f"surface_angle must be 'load' or 'tip', got {surface_angle!r}")
+    if integration not in ("hybrid", "paper"):
+        raise ValueError(f"integration must be 'hybrid' or 'paper', got {integration!r}")
+    hybrid = integration == "hybrid"
 
     plant = params["plant"]
     nom = params["nominal"]
@@ -293,7 +425,8 @@ def simulate_reference(
     ed_hist = np.zeros(n_samples)
 
     # --- outputs --------------------------------------------------------------------------------
-    out = {key: np.zeros(n_samples, dtype=bool if key == "contact" else float) for key in SERIES}
+    kinds = {"contact": bool, "friction": np.int32}
+    out = {key: np.zeros(n_samples, dtype=kinds.get(key, float)) for key in SERIES}
 
     # --- states ---------------------------------------------------------------------------------
     x = (0.0, 0.0, 0.0, 0.0)  # θ_l, θ̇_l, θ_t, θ̇_t
@@ -301,6 +434,7 @@ def simulate_reference(
     E, E_dot = 0.0, 0.0
     integral = 0.0  # Σ_{j≤k} e_j (times dt when used)
     V_prev = 0.0
+    mode = (0, 1 if x[2] >= params["environment"]["theta_c"] else 0)  # at rest: stuck
 
     for k in range(n_samples):
         t = k * dt
@@ -315,7 +449,10 @@ def simulate_reference(
         # ---- Block II: measurable Γ_l, tip estimate (16) and force estimate (17) ---------------
         delta = th_l - th_t
         gamma_l = K1_p * delta + K3_p * delta**3
-        _, ddth_l, _, ddth_t = plant_rhs(x, V_prev, plant, env, stick_threshold)
+        if hybrid:
+            _, ddth_l, _, ddth_t = mode_rhs(x, V_prev, mode, plant, env)
+        else:
+            _, ddth_l, _, ddth_t = plant_rhs(x, V_prev, plant, env, stick_threshold)
         ddelta = dth_l - dth_t
         dddelta = ddth_l - ddth_t
         stiff = K1_p + 3.0 * K3_p * delta * delta
@@ -393,15 +530,29 @@ def simulate_reference(
 
         # ---- record ------------------------------------------------------------------------
         F_e = environment_force(th_t, dth_t, plant, env)
+        if hybrid:
+            F_e = (
+                env["k_e"] * plant["l"] * (th_t - env["theta_c"]) + env["v_e"] * plant["l"] * dth_t
+            )
+            F_e = F_e if mode[1] else 0.0
         values = (t, th_d, th_r, th_l, th_t, th_t_hat, F_e, F_e_hat, gamma_l, u, V, sigma)
-        for key, value in zip(SERIES, (*values, delta_hat, contact), strict=True):
+        if hybrid:
+            friction = mode[0]
+        else:
+            omega_m = plant["n"] * dth_l
+            friction = 0 if abs(omega_m) < stick_threshold else int(_sign(omega_m))
+        for key, value in zip(SERIES, (*values, delta_hat, contact, friction), strict=True):
             out[key][k] = value
 
         if k == n_steps:
             break  # the advance after the last sample is discarded
 
         # ---- advance: plant (RK4, V held), observer (Euler), impedance (semi-implicit Euler) ----
-        x = rk4_step(x, V, dt, plant, env, stick_threshold)
+        for _ in range(substeps):
+            if hybrid:
+                x, mode = hybrid_step(x, mode, V, dt / substeps, plant, env)
+            else:
+                x = rk4_step(x, V, dt / substeps, plant, env, stick_threshold)
         if observer:
             d_hat = d_hat + dt * (
                 -L * (-k_s * sigma + delta_hat + b_n * S_d * u_n + b_n * S_d * u_s)

@@ -28,6 +28,7 @@ from ._simulate import Result, Series, _run, check_config
 from ._zeros import known_zeros
 
 DEFAULT_CHUNK = 256  # scenarios per compiled call of simulate_batch
+BATCH_AXIS = "scenarios"  # the vmap axis name of a batch
 
 
 def batch_axes(params: Params):
@@ -94,7 +95,9 @@ def _compiled(
     """The batched loop, jitted; ``wide``: with :func:`compiler_options` (only where the
     call is not itself traced: JAX takes compiler options on top-level jits only)."""
     axes = jax.tree_util.tree_unflatten(treedef, list(axes_key))
-    batched = jax.vmap(lambda p: _run(p, config, series, zeros), in_axes=(axes,))
+    batched = jax.vmap(
+        lambda p: _run(p, config, series, zeros, BATCH_AXIS), in_axes=(axes,), axis_name=BATCH_AXIS
+    )
     return jax.jit(batched, compiler_options=(compiler_options() or None) if wide else None)
 
 

@@ -11,6 +11,7 @@ from ._operators import get_operator, operator_names
 from ._surfaces import surface_names
 
 ANGLE_CHOICES = ("load", "tip")
+INTEGRATIONS = ("hybrid", "paper")
 DTYPES = ("float64", "float32")
 
 
@@ -40,7 +41,14 @@ class Config:
         surface: sliding surface, "pd" (A.4), "pid" (A.1), "pd_mu" (A.7),
             "pi_lambda_d_mu" (27) or any name given to ``flexjax.register_surface``.
         observer: disturbance observer (38)-(40) on; off is the conventional SMC of 6.5.
-        dt: step T in s (RK4 step of the plant, controller sample time).
+        dt: the controller's sample time T in s (V is held over a sample).
+        integration: how the plant is integrated over a sample: "hybrid" (the default:
+            stick-slip friction and the wall as modes whose events are located inside each
+            substep; converges at fourth order, docs/model.md) or "paper" (eq. (5) evaluated
+            inside every RK4 stage, the paper's text read literally: its answer depends on
+            the step where the motor comes to rest; Table III as first reproduced).
+        substeps: plant substeps (RK4 steps) per sample, K >= 1; the controller still
+            samples at ``dt``.
         horizon: t_f in s; must be a whole number of steps.
         history_length: GL history length N_h in samples; None is full memory
             (n_steps + 1 samples).
@@ -53,7 +61,8 @@ class Config:
         dtype: "float64" (needs jax_enable_x64) or "float32".
         impedance_angle: angle of the hypothetical contact angle (19): "load" (SPEC) or "tip".
         surface_angle: angle of the sliding surface: "load" (SPEC, (26)-(28)) or "tip" (A.1).
-        stick_threshold: |n theta_l'| below which the motor is stopped for (5), rad/s.
+        stick_threshold: |n theta_l'| below which the motor is stopped for (5), rad/s
+            (``integration="paper"`` only).
         t_c, t_p, t_steady: metric windows of section 5 (s) and the steady-force window.
         divergence_angle: |theta_l| or |theta_t| above this (rad) marks a scenario diverged.
         friction_width: 0 is the exact stick-slip friction (5); > 0 (rad/s, motor side)
@@ -74,6 +83,8 @@ class Config:
     surface: str = "pd_mu"
     observer: bool = True
     dt: float = 1e-3
+    integration: str = "hybrid"
+    substeps: int = 1
     horizon: float = 10.0
     history_length: int | None = None
     fractional: str = "gl"
@@ -101,6 +112,11 @@ class Config:
             _fail("surface", self.surface, f"one of {list(surface_names())}")
         if self.fractional not in operator_names():
             _fail("fractional", self.fractional, f"one of {list(operator_names())}")
+        if self.integration not in INTEGRATIONS:
+            _fail("integration", self.integration, f"one of {list(INTEGRATIONS)}")
+        sub = self.substeps
+        if isinstance(sub, bool) or not isinstance(sub, int) or not 1 <= sub <= 4096:
+            _fail("substeps", sub, "an integer in [1, 4096]")
         if not isinstance(self.observer, bool):
             _fail("observer", self.observer, "True or False")
         for name in ("impedance_angle", "surface_angle"):

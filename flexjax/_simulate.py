@@ -16,6 +16,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ._config import Config
+from ._hybrid import initial_modes
 from ._impedance import ImpedanceState
 from ._memory import check_fits
 from ._metrics import Metrics, finalize, init_sums
@@ -59,6 +60,7 @@ class Series(NamedTuple):
     sigma: jnp.ndarray  # sliding variable
     delta_hat: jnp.ndarray  # disturbance estimate (38)
     contact: jnp.ndarray  # contact mode (1 in contact)
+    friction: jnp.ndarray  # friction mode of (5): +1 / -1 sliding, 0 stuck (int32)
 
 
 class Result(NamedTuple):
@@ -68,7 +70,9 @@ class Result(NamedTuple):
     series: Series | None
 
 
-def _setup(params: Params, config: Config, n_total: int, zeros: tuple[str, ...]) -> Run:
+def _setup(
+    params: Params, config: Config, n_total: int, zeros: tuple[str, ...], batch_axis=None
+) -> Run:
     """The surface, its operators (``Config.fractional``) and the constants of one run."""
     dtype = jnp.dtype(config.dtype)
     surface = get_surface(config.surface)
@@ -95,6 +99,7 @@ def _setup(params: Params, config: Config, n_total: int, zeros: tuple[str, ...])
         windows=(round(config.t_c / dt), round(config.t_p / dt), round(config.t_steady / dt)),
         zeros=zeros,
         constants=plant_constants(params.plant),
+        batch_axis=batch_axis,
     )
 
 
@@ -103,7 +108,7 @@ def _step(run: Run, state: LoopState, sample: Sample, series: bool):
     active = sample.k < run.config.n_samples
     motion = current_motion(state)
     x = motion.plant
-    sensing = estimate(run=run, plant=x, voltage=state.voltage)
+    sensing = estimate(run=run, plant=x, voltage=state.voltage, modes=motion.modes)
     command = control(run=run, sample=sample, state=state, motion=motion, sensing=sensing)
     proposed = advance(run=run, motion=motion, command=command)
     accepted = guard(run=run, proposed=proposed, diverged=state.diverged)
@@ -144,18 +149,32 @@ def _step(run: Run, state: LoopState, sample: Sample, series: bool):
         sigma=command.terms.sigma,
         delta_hat=command.control.delta_hat,
         contact=sensing.contact,
+        friction=friction_mode(run, motion),
     )
     return new_state, out
+
+
+def friction_mode(run: Run, motion: Motion):
+    """The friction mode at a sample: the hybrid plant's; for the paper integration, as (5)
+    reads it (stopped below ``Config.stick_threshold``, else the sign of the rate)."""
+    if motion.modes is not None:
+        return motion.modes.slip
+    rate = run.params.plant.n * motion.plant.theta_l_rate
+    moving = jnp.abs(rate) >= run.config.stick_threshold
+    return jnp.where(moving, jnp.sign(rate), 0).astype(jnp.int32)
 
 
 def _initial_state(run: Run, dtype) -> LoopState:
     """At rest, empty histories, zero sums."""
     zero = jnp.zeros((), dtype)
     empty = jnp.zeros((0,), dtype)
+    at_rest = PlantState(zero, zero, zero, zero)
+    hybrid = run.config.integration == "hybrid"
     rest = Motion(
-        plant=PlantState(zero, zero, zero, zero),
+        plant=at_rest,
         observer=zero,
         impedance=ImpedanceState(zero, zero),
+        modes=initial_modes(run.params.environment, at_rest) if hybrid else None,
     )
     return LoopState(
         proposed=rest,
@@ -170,14 +189,21 @@ def _initial_state(run: Run, dtype) -> LoopState:
     )
 
 
-def _run(params: Params, config: Config, series: bool, zeros: tuple[str, ...] = ()):
-    """The scan over blocks of samples (the function ``simulate`` and the batches jit)."""
+def _run(
+    params: Params,
+    config: Config,
+    series: bool,
+    zeros: tuple[str, ...] = (),
+    batch_axis: str | None = None,
+):
+    """The scan over blocks of samples (the function ``simulate`` and the batches jit;
+    ``batch_axis``: the name of the vmap axis of a batch, if any)."""
     dtype = jnp.dtype(config.dtype)
     params = jax.tree.map(lambda x: jnp.asarray(x, dtype), params)
     block = config.block_size
     n_blocks = -(-config.n_samples // block)
     n_total = n_blocks * block  # samples past n_samples are padding, masked out below
-    run = _setup(params, config, n_total, zeros)
+    run = _setup(params, config, n_total, zeros, batch_axis)
 
     operators = {"history_error": run.op_error, "history_rate": run.op_rate}
     operators = {name: op for name, op in operators.items() if op is not None}

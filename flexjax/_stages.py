@@ -4,7 +4,8 @@
   with the contact mode, at the current state and the previous held voltage;
 * ``control``: Block III reference (19)-(23), errors (26)-(28), fractional operators,
   the sliding surface and the control law (31)-(40);
-* ``advance``: one RK4 step of the plant with V held, Euler steps of the observer (40) and
+* ``advance``: the plant over the sample with V held (``_hybrid``, or the paper's RK4 with
+  (5) in every stage), Euler steps of the observer (40) and
   the impedance filter (20);
 * ``guard``: once a scenario leaves the finite, bounded region it keeps its last state
   (the check is made on the proposed motion; the choice between it and the kept one is
@@ -24,18 +25,21 @@ import jax.numpy as jnp
 from ._config import Config
 from ._estimator import Estimate, contact_gate
 from ._estimator import estimate as block_ii
+from ._hybrid import hybrid_step
 from ._impedance import ImpedanceState, Reference, impedance_step, inverse_stiffness, reference
 from ._metrics import MetricSums, accumulate
 from ._operator import FractionalOperator
 from ._params import Params
 from ._plant import (
     PlantConstants,
+    PlantModes,
     PlantState,
     amplifier,
     contact_force,
     coupling_torque,
     plant_rhs,
     rk4_step,
+    wall_force,
 )
 from ._schedule import Schedule
 from ._sliding import Control, NominalModel, control_law
@@ -56,6 +60,7 @@ class Run(NamedTuple):
     windows: tuple[int, int, int]  # last sample of e_p, first of e_f, first of the steady F_e
     zeros: tuple[str, ...] = ()  # parameters known to be zero ("g", "alpha"): terms left out
     constants: PlantConstants | None = None  # plant_constants(params.plant), before the scan
+    batch_axis: str | None = None  # the vmap axis name of a batch (hybrid plant's events)
 
 
 class Sample(NamedTuple):
@@ -76,6 +81,7 @@ class Motion(NamedTuple):
     plant: PlantState
     observer: jnp.ndarray  # d hat of (38)
     impedance: ImpedanceState
+    modes: PlantModes | None = None  # friction and wall modes (integration="hybrid")
 
 
 class LoopState(NamedTuple):
@@ -114,13 +120,19 @@ class Command(NamedTuple):
     history_rate: object
 
 
-def estimate(*, run: Run, plant: PlantState, voltage) -> Sensing:
-    """Gamma_l and F_e at the state (once), then Block II and the contact mode."""
+def estimate(*, run: Run, plant: PlantState, voltage, modes: PlantModes | None = None) -> Sensing:
+    """Gamma_l and F_e at the state (once), then Block II and the contact mode (with the
+    hybrid plant's ``modes``, the accelerations and F_e are those of its modes)."""
     cfg, p = run.config, run.params
     torque = coupling_torque(p.plant, plant.theta_l - plant.theta_t)
-    force = contact_force(
-        p.plant, p.environment, plant.theta_t, plant.theta_t_rate, cfg.contact_width
-    )
+    if modes is None or cfg.contact_width > 0.0:
+        force = contact_force(
+            p.plant, p.environment, plant.theta_t, plant.theta_t_rate, cfg.contact_width
+        )
+    else:
+        force = modes.wall.astype(plant.theta_t.dtype) * wall_force(
+            p.plant, p.environment, plant.theta_t, plant.theta_t_rate
+        )
     accel = plant_rhs(
         p.plant,
         p.environment,
@@ -133,6 +145,7 @@ def estimate(*, run: Run, plant: PlantState, voltage) -> Sensing:
         force=force,
         zeros=run.zeros,
         constants=run.constants,
+        modes=modes,
     )
     est = block_ii(p.plant, p.nominal, plant, accel, torque, zeros=run.zeros)
     contact = contact_gate(est.force, p.impedance.threshold, cfg.detection_width)
@@ -232,22 +245,48 @@ def advance(*, run: Run, motion: Motion, command: Command) -> Motion:
     change the order in which reverse mode sums their cotangents, hence the gradients' last bits.)
     """
     cfg, p, dt = run.config, run.params, run.config.dt
-    plant = rk4_step(
-        p.plant,
-        p.environment,
-        motion.plant,
-        command.voltage,
-        dt,
-        cfg.stick_threshold,
-        cfg.friction_width,
-        cfg.contact_width,
-        zeros=run.zeros,
-        constants=run.constants,
-    )
+    modes = motion.modes
+    if cfg.integration == "hybrid":
+        plant, modes = hybrid_step(
+            p.plant,
+            p.environment,
+            motion.plant,
+            motion.modes,
+            command.voltage,
+            dt,
+            substeps=cfg.substeps,
+            friction_width=cfg.friction_width,
+            contact_width=cfg.contact_width,
+            zeros=run.zeros,
+            constants=run.constants,
+            batch_axis=run.batch_axis,
+        )
+    else:
+
+        def paper_step(x, h):
+            return rk4_step(
+                p.plant,
+                p.environment,
+                x,
+                command.voltage,
+                h,
+                cfg.stick_threshold,
+                cfg.friction_width,
+                cfg.contact_width,
+                zeros=run.zeros,
+                constants=run.constants,
+            )
+
+        if cfg.substeps == 1:
+            plant = paper_step(motion.plant, dt)
+        else:
+            h = dt / cfg.substeps
+            plant = jax.lax.fori_loop(0, cfg.substeps, lambda _, x: paper_step(x, h), motion.plant)
     return Motion(
         plant=plant,
         observer=motion.observer + dt * command.control.d_hat_rate,
         impedance=impedance_step(motion.impedance, command.reference.offset_accel, dt),
+        modes=modes,
     )
 
 

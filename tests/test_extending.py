@@ -8,7 +8,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from helpers import params_to_dict, rel_err
+from helpers import HYBRID_TOL, params_to_dict, rel_err
 
 import flexjax as fj
 from experiments.reference import simulate_reference
@@ -59,7 +59,7 @@ def test_toy_surface_is_pd_mu_at_one_half():
         # the same operations on the same values; only XLA's constant folding of the fixed
         # order 1/2 (a traced Gains.mu in PD^mu) may move the last bits
         assert rel_err(getattr(half, name), getattr(pd_mu, name)) <= 1e-12, name
-        assert rel_err(getattr(half, name), ref[name]) <= TOL, name
+        assert rel_err(getattr(half, name), ref[name]) <= HYBRID_TOL, name
 
 
 @pytest.mark.parametrize("surface,history", [("pi_lambda_d_mu", None), ("pd_mu", 500)])
@@ -77,7 +77,7 @@ def test_toy_operator_equals_gl_and_the_reference(surface, history):
     )
     for name in SERIES:
         assert rel_err(getattr(ring, name), getattr(gl, name)) <= TOL, name
-        assert rel_err(getattr(ring, name), ref[name]) <= TOL, name
+        assert rel_err(getattr(ring, name), ref[name]) <= HYBRID_TOL, name
 
 
 @pytest.mark.slow

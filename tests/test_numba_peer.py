@@ -16,7 +16,8 @@ N_STEPS, WINDOWS = 4000, (3.0, 3.5, 3.8)  # 4 s: contact at ~3 s, force rising
 @pytest.mark.parametrize("surface", fj.SURFACES)
 def test_peer_equals_reference(surface):
     params = fj.params_to_dict(fj.preset("paper"))
-    series = simulate_reference(params, surface, n_steps=N_STEPS)
+    # the peer integrates the plant as the paper does (eq. (5) in every RK4 stage)
+    series = simulate_reference(params, surface, n_steps=N_STEPS, integration="paper")
     want = metrics_reference(
         series, params["impedance"]["F_d"], t_c=3.0, t_p=3.5, t_f=4.0, t_steady=3.8
     )

@@ -2,7 +2,7 @@
 
 import numpy as np
 import pytest
-from helpers import params_to_dict, rel_err, with_gravity
+from helpers import HYBRID_TOL, params_to_dict, rel_err, with_gravity
 
 import flexjax as fj
 from experiments import reference
@@ -45,14 +45,27 @@ def test_reference_covers_every_series_and_built_in_surface():
     assert set(fj.SURFACES) <= set(fj.surface_names())
 
 
-@pytest.mark.parametrize("surface,observer,g,history", CASES)
-def test_scan_equals_numpy_reference(surface, observer, g, history):
+PAPER_CASES = [(s, True, 0.0, None) for s in fj.SURFACES] + [("pd_mu", False, 9.8, 1000)]
+
+
+@pytest.mark.parametrize(
+    "surface,observer,g,history,integration",
+    [(*case, "hybrid") for case in CASES] + [(*case, "paper") for case in PAPER_CASES],
+)
+def test_scan_equals_numpy_reference(surface, observer, g, history, integration):
     params = with_gravity(fj.preset("paper"), g)
-    config = fj.Config(surface=surface, observer=observer, history_length=history)
+    config = fj.Config(
+        surface=surface, observer=observer, history_length=history, integration=integration
+    )
     result = fj.simulate(params, config)
     ref = simulate_reference(
-        params_to_dict(params), surface, observer=observer, history_length=history
+        params_to_dict(params),
+        surface,
+        observer=observer,
+        history_length=history,
+        integration=integration,
     )
+    tol = HYBRID_TOL if integration == "hybrid" else TOL
     for name in SERIES:
         got = np.asarray(getattr(result.series, name))
         assert got.shape == ref[name].shape, name
@@ -63,24 +76,32 @@ def test_scan_equals_numpy_reference(surface, observer, g, history):
             # motion (nominal = true plant): its roundoff scales with them, not with F_e_hat
             # itself (which is ~1e-12 N without contact).
             scale = max(np.max(np.abs(ref[name])), np.max(np.abs(ref["Gamma_l"])) / 0.98)
-            assert np.max(np.abs(got - ref[name])) <= TOL * scale, name
+            assert np.max(np.abs(got - ref[name])) <= tol * scale, name
         else:
-            assert rel_err(got, ref[name]) <= TOL, (name, rel_err(got, ref[name]))
+            assert rel_err(got, ref[name]) <= tol, (name, rel_err(got, ref[name]))
     ref_metrics = metrics_reference(ref, F_d=20.0)
     for name in METRICS:
         got, want = float(getattr(result.metrics, name)), float(ref_metrics[name])
         if np.isnan(want):
             assert np.isnan(got), name
         else:
-            assert abs(got - want) <= TOL * max(abs(want), 1e-12), (name, got, want)
+            assert abs(got - want) <= tol * max(abs(want), 1e-12), (name, got, want)
 
 
-@pytest.mark.parametrize("switch", ["impedance_angle", "surface_angle"])
-def test_switches_equal_reference(switch):
+# The tip-angle surface runs away (below): an unstable run amplifies the two plants'
+# discretisations apart (1.5e-7 before the runaway), so that switch is compared on the paper
+# integration, where both do the same arithmetic.
+@pytest.mark.parametrize(
+    "switch,integration", [("impedance_angle", "hybrid"), ("surface_angle", "paper")]
+)
+def test_switches_equal_reference(switch, integration):
     params = fj.preset("paper")
-    config = fj.Config(surface="pd_mu", **{switch: "tip"})
+    config = fj.Config(surface="pd_mu", integration=integration, **{switch: "tip"})
     result = fj.simulate(params, config)
-    ref = simulate_reference(params_to_dict(params), "pd_mu", **{switch: "tip"})
+    ref = simulate_reference(
+        params_to_dict(params), "pd_mu", integration=integration, **{switch: "tip"}
+    )
+    tol = HYBRID_TOL if integration == "hybrid" else TOL
     # The tip-angle surface is linearly unstable with Table II gains (SPEC): the reference
     # runs away, while the scan freezes a scenario once |theta| passes divergence_angle.
     # The two agree up to that sample, and the scan reports the divergence.
@@ -92,7 +113,7 @@ def test_switches_equal_reference(switch):
         assert not runaway.any() and int(result.metrics.status) == fj.OK
     for name in ("theta_l", "theta_t", "F_e", "u", "sigma"):
         got, want = np.asarray(getattr(result.series, name))[:end], ref[name][:end]
-        assert rel_err(got, want) <= TOL, name
+        assert rel_err(got, want) <= tol, name
 
 
 @pytest.mark.parametrize(
@@ -122,4 +143,4 @@ def test_block_layout_equals_reference(block_size, history):
         params_to_dict(params), "pi_lambda_d_mu", n_steps=2000, history_length=history
     )
     for name in ("theta_l", "theta_t", "u", "sigma", "delta_hat"):
-        assert rel_err(getattr(result.series, name), ref[name]) <= TOL, name
+        assert rel_err(getattr(result.series, name), ref[name]) <= HYBRID_TOL, name

@@ -6,7 +6,7 @@ import json
 import jax
 import numpy as np
 import pytest
-from helpers import params_to_dict, rel_err
+from helpers import HYBRID_TOL, params_to_dict, rel_err
 
 import flexjax as fj
 from experiments.reference import simulate_reference
@@ -82,7 +82,7 @@ def test_time_schedule_matches_the_reference(surface):
         params_to_dict(base), surface, n_steps=N_STEPS, schedule=(times, knots)
     )
     for name in SERIES:
-        assert rel_err(getattr(got, name), ref[name]) <= TOL, name
+        assert rel_err(getattr(got, name), ref[name]) <= HYBRID_TOL, name
     # and the schedule changes the run (the test would not see a schedule ignored otherwise)
     plain = fj.simulate(base, fj.Config(surface=surface, **SHORT)).series
     assert rel_err(plain.u, ref["u"]) > 1e-3

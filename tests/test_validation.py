@@ -85,6 +85,9 @@ BAD_CONFIGS = [
     ("window past horizon", dict(horizon=2.0), ["Config.t_c", "set t_c"]),
     ("negative smoothing width", dict(friction_width=-0.1), ["Config.friction_width"]),
     ("zero block", dict(block_size=0), ["Config.block_size"]),
+    ("unknown integration", dict(integration="euler"), ["Config.integration", "'hybrid'"]),
+    ("zero substeps", dict(substeps=0), ["Config.substeps", "[1, 4096]"]),
+    ("float substeps", dict(substeps=2.0), ["Config.substeps"]),
 ]
 
 
