@@ -51,6 +51,9 @@ COMMANDS: dict[str, Command] = {
     "fidelity": Command(
         "experiments.fidelity", "Table III vs the paper: operator, units, missing values"
     ),
+    "convergence": Command(
+        "experiments.convergence", "does J depend on the plant's step? both integrations"
+    ),
     "bench": Command(
         "experiments.bench", "performance suite: throughput, gradient cost, memory, targets"
     ),

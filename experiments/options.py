@@ -181,6 +181,8 @@ FILE_DEFAULTS = {
     "history_length": ("history", lambda value: value),
     "dtype": ("dtype", lambda value: value),
     "observer": ("no_observer", lambda value: not value),
+    "integration": ("integration", lambda value: value),
+    "substeps": ("substeps", lambda value: value),
 }
 
 
@@ -209,7 +211,8 @@ PARAMS_HELP = (
     "params file (JSON: {'params': ..., 'config': ...}; flexjax tune writes "
     "params_<method>.json): its params (the gains and any others) replace the paper "
     "preset's; its config gives the defaults of the run options (--surface, --history, "
-    "--dtype, --no-observer, --horizon where the command has them) and every Config field "
+    "--dtype, --no-observer, --integration, --substeps, --horizon where the command has "
+    "them) and every Config field "
     "without an option (dt, fractional, ...); options given here win"
 )
 
@@ -260,8 +263,19 @@ def history(text: str) -> int | None:
 
 
 def add_run_options(parser: argparse.ArgumentParser, *, observer: bool = True) -> None:
-    """--dtype, --history and (unless ``observer=False``) --no-observer."""
+    """--dtype, --history, --integration, --substeps and (unless ``observer=False``)
+    --no-observer."""
     group = parser.add_argument_group("simulation")
+    group.add_argument(
+        "--integration", action=_Given, default="hybrid", choices=("hybrid", "paper"),
+        help="plant integration: hybrid (default: stick-slip friction and the wall as modes, "
+        "events located; converged, docs/model.md) or paper (eq. (5) in every RK4 stage, "
+        "as Table III was first reproduced; its answer depends on the step)",
+    )  # fmt: skip
+    group.add_argument(
+        "--substeps", type=count(1), action=_Given, default=1, metavar="K",
+        help="plant substeps per 1 ms controller sample (default 1)",
+    )  # fmt: skip
     group.add_argument(
         "--dtype", action=_Given, default="float64", help="float64 (default) or float32"
     )
@@ -280,6 +294,7 @@ def run_options(args: argparse.Namespace) -> dict:
     """The keyword arguments of :func:`make_config` that :func:`add_run_options` parsed
     (with --params, ``base``: the file's config)."""
     options = dict(history_length=args.history, dtype=args.dtype)
+    options.update(integration=args.integration, substeps=args.substeps)
     if hasattr(args, "no_observer"):
         options["observer"] = not args.no_observer
     loaded = getattr(args, "params_file", None)

@@ -45,7 +45,7 @@ def format_table(results: dict) -> str:
         f"{'':15} {'nominal scenario':^39} | {f'held-out ({n_held}): mean / worst':^41} |",
         f"{'method':15} {'J':>7} {'RMSE':>7} {'RMSV':>7} {'e_p':>7} {'e_f':>7} | "
         f"{'J':>13} {'RMSE':>13} {'RMSV':>13} | {'div':>3} {'reg':>4} "
-        f"{'J(T/4)':>7} {'sims':>6} {'wall':>6}",
+        f"{'dJ(h/2)':>7} {'J(T/2)':>7} {'sims':>6} {'wall':>6}",
     ]
     text = {**METHOD_TEXT, "tuned": results["tuned_run"]["label"]}
     for m in METHODS:
@@ -57,12 +57,15 @@ def format_table(results: dict) -> str:
             f"{_f(h['J'], 6, 3)}/{_f(h['J_worst'], 6, 3)} "
             f"{_f(h['rmse'], 6, 3)}/{_f(h['rmse_worst'], 6, 3)} "
             f"{_f(h['rmsv_V'], 6, 3)}/{_f(h['rmsv_V_worst'], 6, 3)} | "
-            f"{h['n_diverged']:>3} {h['fraction_regulating']:>4.0%} {_f(s['T/4'])} "
+            f"{h['n_diverged']:>3} {h['fraction_regulating']:>4.0%} "
+            f"{s['plant']['rel_change']:>7.0e} {_f(s['controller']['J'])} "
             f"{results['n_sims'][m]:>6} {'-' if wall is None else f'{wall:.0f}s':>6}"
         )
     lines.append(
         "div: diverged held-out scenarios; reg: held-out share regulating within 2 % of F_d; "
-        f"J(T/4): nominal J at step T/4; sims: simulations charged (a {run['gradient_mode']}-mode "
+        "dJ(h/2): relative change of nominal J with the plant step halved (must stay <= "
+        f"{tu.PLANT_STEP_TOLERANCE:.0e}); J(T/2): nominal J of the controller at period T/2 "
+        f"(another controller, reported); sims: simulations charged (a {run['gradient_mode']}-mode "
         f"gradient = {results['run']['gradient_sims']} sims, its measured wall clock); wall: "
         "search time, compile included, summed over resumed runs"
     )

@@ -148,13 +148,15 @@ def format_markdown(data: dict) -> str:
         )
         held = any("held_out" in r for m in entry["methods"].values() for r in m["runs"])
         head = "| method | gradient | median J (min - max) | regret | regret at equal wall clock "
-        head += "| median wall s | max J change at T/2, T/4 | Lyapunov |"
+        head += "| median wall s | max J change, plant step / 2 | controller T / 2 | Lyapunov |"
         head += " held-out mean / worst J |" if held else ""
         out.append(head)
-        out.append("|" + "---|" * (9 if held else 8))
+        out.append("|" + "---|" * (10 if held else 9))
         for method, row in summary["methods"].items():
             runs = entry["methods"][method]["runs"]
-            steps = [r["step_check"]["max_rel_change"] for r in runs if "step_check" in r]
+            checks = [r["step_check"] for r in runs if "step_check" in r]
+            steps = [c["max_rel_change"] for c in checks]
+            periods = [c["controller"]["rel_change"] for c in checks if "controller" in c]
             lyap = [r.get("lyapunov") for r in runs if "lyapunov" in r]
             cells = [
                 method,
@@ -163,7 +165,8 @@ def format_markdown(data: dict) -> str:
                 f"{row['regret']:.5f}",
                 f"{row['median_tuning_J_at_equal_wall'] - star:.5f}",
                 f"{row['median_wall_s']:.1f}",
-                f"{max(steps):.2%}" if steps else "-",
+                f"{max(steps):.1e}" if steps else "-",
+                f"{max(periods):.2%}" if periods else "-",
                 ("all pass" if all(lyap) else "FAIL") if lyap else "-",
             ]
             if held:

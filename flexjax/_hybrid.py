@@ -12,9 +12,10 @@ A substep of length h with V held (``substep``):
 
 1. *settle*: the modes are brought in line with the state: a stuck motor whose holding
    torque has left +-Gamma_c (V changed at the sample) slides towards it;
-2. one RK4 step in the current modes, and the right-hand side at its end;
-3. the event functions on that step's cubic Hermite dense output (values and right-hand
-   sides at both ends: fourth-order accurate): the motor rate reaching zero (sliding), the
+2. one RK4 step in the current modes; the event functions are checked at its end;
+3. where one changed sign (only then: a ``lax.cond``, see ``substep``), on that step's
+   cubic Hermite dense output (values and right-hand sides at both ends: fourth-order
+   accurate): the motor rate reaching zero (sliding), the
    holding torque leaving +-Gamma_c (stuck), the tip crossing theta_c. Where one changes
    sign, its time is found by a fixed number of safeguarded Newton iterations (jit- and
    vmap-friendly; the last iterate is a Newton step, so the gradient carries the event
@@ -22,11 +23,12 @@ A substep of length h with V held (``substep``):
    state interpolated there and its mode switched: a stop sticks when the holding torque is
    within +-Gamma_c, else the motor slides the other way; a breakaway slides towards the
    holding torque; the wall is entered or left;
-4. the rest of the substep: one RK4 step in the new modes.
+4. the rest of the substep in the new modes: a substep of its own, locating one event
+   fewer (``EVENTS_PER_SUBSTEP``), then one RK4 step.
 
-One event per substep is located; a second one inside the same substep (rare: a few per
-run happen at all) is caught by the next substep's settle. ``Config.substeps`` > 1 shrinks
-that too.
+Up to two events per substep are located; a third inside the same substep is caught by
+the next substep's settle, to first order. ``Config.substeps`` > 1 shrinks that too.
+Values the many consumers of the event work read are computed once (``materialize``).
 """
 
 from __future__ import annotations
@@ -46,9 +48,10 @@ from ._plant import (
     rk4,
 )
 
-NEWTON_ITERATIONS = (
-    2  # from the secant start: J converged to roundoff at 2 (same digits at 3 and 4)
-)
+EVENTS_PER_SUBSTEP = 2  # located in one substep; a third is caught by the next substep
+# Newton iterations from the secant start: J converged to roundoff at 2 (the same digits
+# at 3 and 4, measured on the tuning study's gain sets).
+NEWTON_ITERATIONS = 2
 
 
 def initial_modes(env: Environment, state: PlantState) -> PlantModes:
@@ -125,8 +128,11 @@ def substep(
     zeros=(),
     constants: PlantConstants | None = None,
     batch_axis: str | None = None,
+    events: int | None = None,
 ) -> tuple[PlantState, PlantModes]:
-    """One substep of length h with V held, its first event located (module doc).
+    """One substep of length h with V held, up to ``events`` events located (default
+    ``EVENTS_PER_SUBSTEP``; module doc): after the first, the rest of the substep is itself
+    a substep locating one event fewer.
 
     The event work (step 3's location and step 4) runs under a ``lax.cond``: for one
     scenario only where an event happened; inside a batch vmapped with ``batch_axis``, only
@@ -134,6 +140,7 @@ def substep(
     event keeps its plain step either way)."""
     friction_events = friction_width == 0.0
     wall_events = contact_width == 0.0
+    events = EVENTS_PER_SUBSTEP if events is None else events
 
     def f(x, m):
         return plant_rhs(
@@ -146,10 +153,9 @@ def substep(
 
     state, modes = settle(plant, env, state, modes, voltage)
     k0 = f(state, modes)
-    end = rk4(lambda x: f(x, modes), state, h, k0, once=once)
+    end = rk4(lambda x: f(x, modes), state, h, k0)
     if not (friction_events or wall_events):
         return end, modes
-    state, k0, end = once((state, k0, end))
     stuck = modes.slip == 0
     one = jnp.ones_like(state.theta_l)
 
@@ -173,6 +179,12 @@ def substep(
     event = f_hit | w_hit
 
     def located(_):
+        # computed once for the event work below (where the lax.cond is real, its operands
+        # are anyway; under a vmap of simulate it is a select, and XLA would re-derive them)
+        state_, k0_, end_ = once((state, k0, end))
+        return _located(state_, k0_, end_)
+
+    def _located(state, k0, end):
         k1 = once(f(end, modes))
         tip = _cubic(state.theta_t, state.theta_t_rate, end.theta_t, end.theta_t_rate, h)
         # sliding: the motor rate's cubic; stuck: the holding torque along the tip's cubic
@@ -213,7 +225,14 @@ def substep(
         new_wall = jnp.where(wall_first, 1 - modes.wall, modes.wall)
         switched = PlantModes(slip=new_slip.astype(jnp.int32), wall=new_wall.astype(jnp.int32))
         at, s = once((at, s))
-        rest = rk4(lambda x: f(x, switched), at, (1.0 - s) * h, once=once)
+        if events > 1:
+            rest, switched = substep(
+                plant, env, at, switched, voltage, (1.0 - s) * h,
+                friction_width=friction_width, contact_width=contact_width, zeros=zeros,
+                constants=constants, batch_axis=batch_axis, events=events - 1,
+            )  # fmt: skip
+        else:
+            rest = rk4(lambda x: f(x, switched), at, (1.0 - s) * h, once=once)
         final = jax.tree.map(lambda a, b: jnp.where(event, a, b), rest, end)
         final_modes = jax.tree.map(lambda a, b: jnp.where(event, a, b), switched, modes)
         return final, final_modes

@@ -104,3 +104,36 @@ def test_bench_smallest_configuration(tmp_path):
     assert [r["size"] for r in counts["rows"]] == [100, 256, 1000]
     assert counts["rows"][0]["compiles"] >= 1
     assert by_name["compiles of simulate_batch, PD, batches 100, 256, 1000"]["met"] is True
+
+
+def test_paper_twins_and_the_converged_plant_target():
+    """--paper runs every throughput row also on the paper integration; the targets put
+    each pair side by side (the converged plant's run time over the paper's, <= 2x)."""
+    import argparse
+
+    from experiments.bench.command import add_arguments
+    from experiments.bench.plan import plan_from_args
+    from experiments.bench.targets import targets
+
+    parser = argparse.ArgumentParser()
+    add_arguments(parser)
+    args = parser.parse_args(["--sizes", "16", "--methods", "soe", "--paper"])
+    specs = plan_from_args(args).throughput_specs()
+    hybrid = [s for s in specs if s[5] == "hybrid"]
+    assert hybrid and sorted(s[:5] for s in hybrid) == sorted(
+        s[:5] for s in specs if s[5] == "paper"
+    )
+    row = dict(surface="pd_mu", batch=16, dtype="float64", method="soe", devices=1)
+    result = {
+        "n_steps": 10_000,
+        "throughput": [
+            {**row, "integration": "hybrid", "run_s": 0.15},
+            {**row, "integration": "paper", "run_s": 0.1},
+        ],
+        "gradient": [],
+    }
+    (pair,) = [t for t in targets(result) if t["target"].startswith("converged plant")]
+    assert pair["value"] == 0.15 / 0.1 and pair["met"] is True
+    result["throughput"][0]["run_s"] = 0.25
+    (pair,) = [t for t in targets(result) if t["target"].startswith("converged plant")]
+    assert pair["met"] is False

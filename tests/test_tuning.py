@@ -356,3 +356,16 @@ def test_search_methods_validate_their_settings():
         with pytest.raises(ValueError, match=field):
             bad()
     assert tu.CMAES(popsize=np.int64(4)).popsize == 4
+
+
+def test_step_check_halves_the_plant_step_and_reports_the_controller_period():
+    """The plant step halved is the same arm (the hybrid plant converged: J moves by ~1e-10,
+    well within the 1e-4 every tuned set must pass); the controller period halved is another
+    controller, whose J differs by more (reported, not required)."""
+    space = tu.Space.create()
+    config = fj.Config(fractional="soe", horizon=4.0, t_c=3.0, t_p=3.5, t_steady=3.8)
+    check = tu.step_check(space, space.from_params(fj.preset("paper")), fj.preset("paper"), config)
+    assert check["passed"] and check["tolerance"] == tu.PLANT_STEP_TOLERANCE == 1e-4
+    assert check["plant"]["rel_change"] < 1e-8
+    assert check["max_rel_change"] == check["plant"]["rel_change"]
+    assert check["controller"]["rel_change"] > 100 * check["plant"]["rel_change"]

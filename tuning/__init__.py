@@ -36,6 +36,7 @@ from ._cost import gradient_seconds as gradient_seconds
 from ._cost import gradient_sims as gradient_sims
 from ._cost import measure_cost as measure_cost
 from ._cost import value_sims as value_sims
+from ._evaluate import PLANT_STEP_TOLERANCE as PLANT_STEP_TOLERANCE
 from ._evaluate import evaluate as evaluate
 from ._evaluate import series_of as series_of
 from ._evaluate import step_check as step_check

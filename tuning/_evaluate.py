@@ -1,6 +1,6 @@
 """Evaluation of tuned gains for reports: J, RMSE, RMSV, e_p, e_f on one scenario or a batch
-(mean and worst over the non-diverged scenarios, divergences counted), and the step-size
-check (the same gains at T/2 and T/4: tuning must not exploit the discretisation)."""
+(mean and worst over the non-diverged scenarios, divergences counted), and the step checks
+(the plant step halved: must not move J; the controller period halved: reported)."""
 
 from __future__ import annotations
 
@@ -58,20 +58,44 @@ def evaluate(
     return out
 
 
+PLANT_STEP_TOLERANCE = 1e-4  # relative change of J allowed when the plant step is halved
+
+
 def step_check(
-    space: Space, z, params: fj.Params, config: fj.Config, factors=(1, 2, 4), weight: float = 1.0
+    space: Space,
+    z,
+    params: fj.Params,
+    config: fj.Config,
+    weight: float = 1.0,
+    tolerance: float = PLANT_STEP_TOLERANCE,
 ) -> dict:
-    """J of the gains ``z`` at the steps T/f for f in ``factors`` (history scaled to the same
-    time span). Returns ``{"T": J, "T/2": J, ..., "max_rel_change": float}``."""
-    out = {}
-    for f in factors:
-        hist = None if config.history_length is None else config.history_length * f
-        cfg = config.replace(dt=config.dt / f, history_length=hist)
-        r = evaluate(space, z, params, cfg, weight)
-        out["T" if f == 1 else f"T/{f}"] = r["J"]
-    ref = out["T"] if "T" in out else next(iter(out.values()))
-    out["max_rel_change"] = max(abs(v - ref) / abs(ref) for v in list(out.values()))
-    return out
+    """Two checks of J of the gains ``z`` (tuning must not exploit the discretisation):
+
+    - ``plant``: the plant step halved (``Config.substeps`` doubled), the controller
+      unchanged: the same arm, so J must not move by more than ``tolerance`` (relative);
+    - ``controller``: the controller period halved too (``dt / 2``, the history scaled to
+      the same time span): a different digital controller, reported, not required.
+
+    Returns ``{"J", "plant": {"J", "rel_change"}, "controller": {"J", "rel_change"},
+    "max_rel_change" (the plant check's), "tolerance", "passed"}``.
+    """
+    J = evaluate(space, z, params, config, weight)["J"]
+    plant = evaluate(space, z, params, config.replace(substeps=2 * config.substeps), weight)["J"]
+    hist = None if config.history_length is None else config.history_length * 2
+    faster = config.replace(dt=config.dt / 2, history_length=hist)
+    controller = evaluate(space, z, params, faster, weight)["J"]
+
+    def change(value):
+        return abs(value - J) / abs(J)
+
+    return {
+        "J": J,
+        "plant": {"J": plant, "rel_change": change(plant)},
+        "controller": {"J": controller, "rel_change": change(controller)},
+        "max_rel_change": change(plant),
+        "tolerance": tolerance,
+        "passed": bool(change(plant) <= tolerance),
+    }
 
 
 def series_of(space: Space, z, params: fj.Params, config: fj.Config) -> dict:

@@ -54,6 +54,11 @@ USES_GRADIENT = {"adam": True, "guided": True, "gradient-cma-es": True, "random"
 USES_GRADIENT["cma-es"] = False
 TUNING_CONFIG = fj.Config(fractional="soe")  # exact switches, full memory
 REPORT_CONFIG = fj.Config(fractional="gl")  # the direct GL sums, full memory
+# Plant substeps per 1 ms sample where one is not converged within 1e-4: the robust
+# problem's training batch holds a stiff, lightly damped wall (k_e ~ 800 N/m, v_e ~ 0.1)
+# on which the tip bounces, and its tuned sets moved J by up to 4.4e-4 from K = 1 to 2
+# (4.7e-5 from 2 to 4; flexjax convergence).
+PLANT_SUBSTEPS = {"robust_pd_mu": 2}
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -104,7 +109,8 @@ def problem(name: str, budget: int | None = None) -> Problem:
         d = 48 if name == "scheduled_pd_mu" else int(name.removeprefix("scheduled_d"))
         space, params = Space.create(knots=d // 6), base
     n = 8 if name == "robust_pd_mu" else 1
-    objective = Objective(space, TUNING_CONFIG, params, mode=choose_mode(n, space.dim))
+    config = TUNING_CONFIG.replace(substeps=PLANT_SUBSTEPS.get(name, 1))
+    objective = Objective(space, config, params, mode=choose_mode(n, space.dim))
     default = DEFAULT_BUDGET.get(name, SWEEP_BUDGET)
     return Problem(name, space, objective, int(budget or default), held_out)
 
@@ -150,7 +156,8 @@ def run_method(prob: Problem, method: str, seed: int, budget: int | None = None)
         extra = {}
     wall = time.perf_counter() - start
     params = fj.preset("paper") if prob.held_out is None else prob.objective.params
-    report = evaluate(prob.space, z, params, REPORT_CONFIG)
+    substeps = prob.objective.config.substeps
+    report = evaluate(prob.space, z, params, REPORT_CONFIG.replace(substeps=substeps))
     run = {
         "seed": int(seed),
         "J": report["J"],
@@ -163,15 +170,15 @@ def run_method(prob: Problem, method: str, seed: int, budget: int | None = None)
         "gains": prob.space.values_float(z),
         **extra,
     }
-    steps = step_check(prob.space, z, params, TUNING_CONFIG)
-    run["step_check"] = {k: v for k, v in steps.items() if k != "T"}
+    steps = step_check(prob.space, z, params, prob.objective.config)
+    run["step_check"] = {k: v for k, v in steps.items() if k != "J"}
     try:
         fj.check_lyapunov(prob.space.apply(np.asarray(z, np.float64), params).gains)
         run["lyapunov"] = True
     except ValueError:
         run["lyapunov"] = False
     if prob.held_out is not None:
-        held = evaluate(prob.space, z, prob.held_out, REPORT_CONFIG)
+        held = evaluate(prob.space, z, prob.held_out, REPORT_CONFIG.replace(substeps=substeps))
         run["held_out"] = {"J_mean": held["J"], "J_worst": held["J_worst"], "n": held["n"]}
     return run
 

@@ -84,6 +84,7 @@ class Row(NamedTuple):
     fractional: str = "gl"  # Config.fractional
     horizon: float | None = None  # simulated time in s; None: the paper's 10 s
     devices: int = 1  # XLA host devices the batch is sharded over
+    integration: str = "hybrid"  # Config.integration of the plant
 
     def config(self) -> fj.Config:
         return bench_config(
@@ -92,6 +93,7 @@ class Row(NamedTuple):
             history=self.history,
             fractional=self.fractional,
             horizon=self.horizon,
+            integration=self.integration,
         )
 
 
@@ -132,6 +134,7 @@ def bench_row(row: Row, repeats: int, max_repeat_s: float) -> dict:
         "dtype": row.dtype,
         "history": "full" if config.history_length is None else config.history_length,
         "fractional": row.fractional,
+        "integration": row.integration,
         "devices": devices,
         "padded_batch": program.chunk_size,
         "n_steps": config.n_steps,
@@ -198,6 +201,7 @@ def child_row(row: Row, repeats: int, max_repeat_s: float) -> dict:
         "--repeats", str(repeats), "--max-repeat-s", str(max_repeat_s),
         "--dtype", row.dtype, "--history", "full" if row.history is None else str(row.history),
         "--fractional", row.fractional, "--devices", str(row.devices),
+        "--integration", row.integration,
     ]  # fmt: skip
     if row.horizon is not None:
         args += ["--horizon", repr(float(row.horizon))]
@@ -237,6 +241,7 @@ def run_bench(
     fractional: str = "gl",
     horizon: float | None = None,
     devices: int = 1,
+    integration: str = "hybrid",
     log: Callable[[str], None] = quiet,
 ) -> dict:
     """All rows and the machine they ran on."""
@@ -244,7 +249,12 @@ def run_bench(
     load = load_average()
     log(TABLE.header())
     options = dict(
-        dtype=dtype, history=history, fractional=fractional, horizon=horizon, devices=devices
+        dtype=dtype,
+        history=history,
+        fractional=fractional,
+        horizon=horizon,
+        devices=devices,
+        integration=integration,
     )
     n_steps = Row(surfaces[0], 1, **options).config().n_steps
     rows = []
@@ -264,6 +274,7 @@ def run_bench(
         "dtype": dtype,
         "history": "full" if history is None else history,
         "fractional": fractional,
+        "integration": integration,
         "row_devices": devices,
         "samples": n_steps + 1,
         "isolated_processes": isolate,
@@ -280,7 +291,7 @@ def _view(row: dict) -> dict:
 
 TABLE = Table(
     columns(
-        "surface batch trace_s* compile_s* run_s* runs* sims_per_s steps_per_s* "
+        "surface integration batch trace_s* compile_s* run_s* runs* sims_per_s steps_per_s* "
         "peak_rss_MiB* rss_delta_MiB* device_peak_MiB api_s numpy_batch_s speedup* "
         "peer_batch_s peer_speedup"
     ),
@@ -325,6 +336,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="GL history in samples, or 'full' (default)",
     )  # fmt: skip
     parser.add_argument("--fractional", choices=["gl", "soe", "oustaloup"], default="gl")
+    parser.add_argument(
+        "--integration", choices=["hybrid", "paper"], default="hybrid",
+        help="plant integration of every row (default: hybrid, the converged plant)",
+    )  # fmt: skip
     add_horizon(parser)
     parser.add_argument(
         "--devices", type=count(1), default=1,
@@ -340,6 +355,7 @@ def run(args: argparse.Namespace) -> int:
         fractional=args.fractional,
         horizon=args.horizon,
         devices=args.devices,
+        integration=args.integration,
     )
     if args.child:
         row = Row(args.child[0], int(args.child[1]), **options)

@@ -49,6 +49,11 @@ def _add_suite_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-micro", action="store_true", help="skip the micro-benchmarks")
     parser.add_argument("--no-extra", action="store_true", help="skip the extra default rows")
     parser.add_argument(
+        "--paper", action="store_true",
+        help="also run every throughput row on the paper integration (the same scenarios), "
+        "for the converged-plant / paper-integration targets",
+    )  # fmt: skip
+    parser.add_argument(
         "--no-isolate", action="store_true", help="1-device rows in this process (no clean RSS)"
     )
     parser.add_argument("--json", type=Path, metavar="PATH", help="also write the results as JSON")

@@ -19,7 +19,8 @@ ALL_CORES = os.cpu_count() or 1
 class Plan:
     """What one run of the suite measures: the product of surfaces x methods x dtypes x
     sizes x devices (several devices only from ``multi_min_size`` scenarios on), plus the
-    ``extra`` rows (surface, size, dtype, method, devices), and the gradient rows."""
+    ``extra`` rows (surface, size, dtype, method, devices[, integration]), all on the
+    converged (hybrid) plant unless an extra row names ``"paper"``, and the gradient rows."""
 
     surfaces: tuple[str, ...] = ("pd_mu",)
     sizes: tuple[int, ...] = (1, 64, 256)
@@ -37,6 +38,11 @@ class Plan:
         ("pd", 256, "float64", "-", 1),
         ("pd", 256, "float64", "-", ALL_CORES),
         ("pd", 1024, "float64", "-", ALL_CORES),  # against the compiled scalar loop
+        # the converged plant against the paper integration, the same scenarios
+        ("pd", 1024, "float64", "-", ALL_CORES, "paper"),
+        ("pd_mu", 256, "float64", "soe", 1, "paper"),
+        ("pd_mu", 16, "float64", "soe", 1, "hybrid"),
+        ("pd_mu", 16, "float64", "soe", 1, "paper"),
     )
     gradient_surfaces: tuple[str, ...] = ("pd_mu",)
     gradient_methods: tuple[str, ...] = METHODS
@@ -50,9 +56,10 @@ class Plan:
     micro: bool = True
     isolate: bool = True
     compile_surfaces: tuple[str, ...] = ("pd", "pd_mu")  # simulate_batch of 100, 256, 1000
+    paper_twins: bool = False  # every throughput row also on the paper integration
 
     def throughput_specs(self) -> list[tuple]:
-        """(surface, size, dtype, method, devices) of every throughput row."""
+        """(surface, size, dtype, method, devices, integration) of every throughput row."""
         specs = []
         for surface in self.surfaces:
             methods = self.methods if n_ops(surface) else ("-",)
@@ -62,8 +69,12 @@ class Plan:
                         for devices in self.devices:
                             if devices > 1 and size < self.multi_min_size:
                                 continue
-                            specs.append((surface, size, dtype, method, devices))
-        specs += [s for s in self.extra if s not in specs]
+                            specs.append((surface, size, dtype, method, devices, "hybrid"))
+        extra = [(*s, "hybrid") if len(s) == 5 else tuple(s) for s in self.extra]
+        specs += [s for s in extra if s not in specs]
+        if self.paper_twins:
+            twins = [(*s[:5], "paper") for s in specs if s[5] == "hybrid"]
+            specs += [s for s in twins if s not in specs]
         return specs
 
     def gradient_specs(self) -> list[dict]:
@@ -136,6 +147,8 @@ def plan_from_args(args: argparse.Namespace) -> Plan:
         changes["reference_repeats"] = 0
     if args.no_micro:
         changes["micro"] = False
+    if getattr(args, "paper", False):
+        changes["paper_twins"] = True
     if args.no_extra or any(
         k in changes for k in ("surfaces", "sizes", "dtypes", "methods", "devices")
     ):

@@ -49,10 +49,11 @@ def bench_config(
     history: int | None = None,
     fractional: str = "gl",
     horizon: float | None = None,
+    integration: str = "hybrid",
 ) -> fj.Config:
     """The Config of a row: the metric windows clipped to a short ``horizon`` (as
     :func:`experiments.options.make_config`) and ``history`` clipped to the run's samples."""
     config = make_config(surface, dtype=dtype, horizon=horizon)
     if history is not None:
         history = min(int(history), config.n_samples)
-    return config.replace(history_length=history, fractional=fractional)
+    return config.replace(history_length=history, fractional=fractional, integration=integration)

@@ -29,15 +29,16 @@ def _load_1min() -> float | None:
 
 
 def _throughput_row(spec: tuple, plan: Plan) -> dict:
-    surface, size, dtype, method, devices = spec
+    surface, size, dtype, method, devices, integration = spec
     fractional, history = parse_method("gl-full" if method == "-" else method)
-    config = Row(surface, size, dtype, history, fractional, plan.horizon, devices)
+    config = Row(surface, size, dtype, history, fractional, plan.horizon, devices, integration)
     load = _load_1min()
     try:
         row_of = child_row if plan.isolate or devices > 1 else bench_row
         row = row_of(config, plan.repeats, plan.max_repeat_s)
     except (RuntimeError, ValueError) as exc:
         row = {"surface": surface, "batch": size, "dtype": dtype, "devices": devices}
+        row["integration"] = integration
         row["error"] = _error(exc)
     row["method"] = method
     row["load_1min"] = load
@@ -60,7 +61,7 @@ def _gradient_row(spec: dict, plan: Plan) -> dict:
 def _references(specs: list[tuple], n_steps: int) -> tuple[list[tuple], list[dict]]:
     """The (surface, history) pairs the throughput rows compare with, and their records."""
     pairs = []
-    for surface, _, _, method, _ in specs:
+    for surface, _, _, method, _, _ in specs:
         history = None if method == "-" else parse_method(method)[1]
         history = None if history is None else min(history, n_steps + 1)
         if (surface, history) not in pairs:

@@ -32,6 +32,7 @@ COLUMNS = {
     # the suite: throughput
     "surface_text": ("surface", "<14", "{}"),
     "method": ("method", "<7", "{}"),
+    "integration": ("plant", "<6", "{}"),
     "dtype": ("dtype", "<7", "{}"),
     "batch": ("batch", ">5", "{}"),
     "devices": ("dev", ">3", "{}"),
@@ -193,9 +194,9 @@ def _target_view(row: dict) -> dict:
 
 THROUGHPUT = Table(
     columns(
-        "surface_text method dtype batch devices trace_s compile_s run_s runs sims_per_s "
-        "steps_per_s peak_rss_MiB speedup kernels transcendentals ns_per_scenario_step "
-        "load_1min"
+        "surface_text integration method dtype batch devices trace_s compile_s run_s runs "
+        "sims_per_s steps_per_s peak_rss_MiB speedup kernels transcendentals "
+        "ns_per_scenario_step load_1min"
     ),
     _throughput_view,
 )

@@ -13,6 +13,7 @@ TARGET_PEER = 3.0  # PD x 1,024 against the compiled scalar loop, one scenario p
 TARGET_GRAD_RATIO = 5.0
 TARGET_GRAD_BYTES = 1e9
 TARGET_COMPILE_S = 10.0
+TARGET_CONVERGED = 2.0  # converged (hybrid) plant / paper integration, same batch (aim 1.25)
 
 
 def _best_row(rows, **match) -> dict | None:
@@ -36,6 +37,7 @@ def targets(result: dict) -> list[dict]:
         batch=256,
         dtype="float64",
         method=("gl-full", "soe"),
+        integration="hybrid",
     )
     place = where(best) if best else "not run (needs pd_mu, batch 256, float64, gl-full/soe)"
     if best and not full_run:
@@ -64,7 +66,9 @@ def targets(result: dict) -> list[dict]:
             "{:.0f}x",
         )
     )
-    peer = _best_row(result["throughput"], surface="pd", batch=1024, dtype="float64")
+    peer = _best_row(
+        result["throughput"], surface="pd", batch=1024, dtype="float64", integration="hybrid"
+    )
     ratio = peer.get("peer_speedup") if peer else None
     place = where(peer) if peer else "not run (needs pd, batch 1024, float64)"
     if peer and ratio is None:
@@ -100,6 +104,23 @@ def targets(result: dict) -> list[dict]:
                 verdict, "{:.0f} MiB",
             )
         )  # fmt: skip
+    for paper in [r for r in result["throughput"] if r.get("integration") == "paper"]:
+        keys = ("surface", "batch", "dtype", "method", "devices")
+        match = {k: paper.get(k) for k in keys}
+        hybrid = _best_row(result["throughput"], integration="hybrid", **match)
+        ratio = hybrid["run_s"] / paper["run_s"] if hybrid and "run_s" in paper else None
+        out.append(
+            _target(
+                f"converged plant / paper integration, {label(paper['surface'])} x "
+                f"{paper['batch']} ({paper.get('method')}, {paper.get('devices')} device(s))",
+                f"<= {TARGET_CONVERGED:.0f}x (aim 1.25x)",
+                ratio,
+                ratio is not None and ratio <= TARGET_CONVERGED,
+                "run time of the two rows, same scenarios",
+                full_run,
+                "{:.2f}x",
+            )
+        )
     for surface in dict.fromkeys(r["surface"] for r in result["throughput"]):
         rows = [r for r in result["throughput"] if r["surface"] == surface and "compile_s" in r]
         if not rows:

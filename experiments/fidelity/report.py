@@ -266,7 +266,33 @@ def _degree(data: Mapping) -> list[str]:
 
 
 # Each study's section, its figure and the figure's caption, in the report's order.
+def _integration(data: Mapping) -> list[str]:
+    """0. Table III under the two plant integrations."""
+    if "integration" not in data:
+        return []
+    lines = _section(
+        "0. The plant's integration",
+        "Every study below runs the default plant, Coulomb friction (5) and the wall (10) as a "
+        "hybrid system with the stick-slip events located (converged: the answer does not "
+        "depend on the plant's step, docs/model.md). Table III under it and under the paper's "
+        "integration ((5) inside every RK4 stage, `--integration paper`, as Table III was "
+        "first reproduced), GL full memory:",
+    )
+    keys = ("e_p_deg", "e_f_N", "rmse", "rmsv_V")
+    rows = []
+    for surface, runs in data["integration"].items():
+        for name, row in runs.items():
+            label = "hybrid (default)" if name == "hybrid" else "paper integration"
+            cells = [_f(row[k]) for k in keys] + [_f(row["f_steady_N"], 3)]
+            rows.append([surface_name(surface), label, *cells])
+        paper = data["paper"][surface]
+        rows.append([surface_name(surface), "**the paper**", *(_f(paper[k]) for k in keys), "-"])
+    header = ["surface", "integration", "e_p [deg]", "e_f [N]", "RMSE", "RMSV [V]", "F_ss [N]"]
+    return lines + _table(header, rows)
+
+
 SECTIONS = (
+    (_integration, "integration", "Table III under both plant integrations"),
     (_operator, "operator", "Table III under each operator, beside the paper"),
     (_gamma_c, "gamma_c", "Table III against the Coulomb friction"),
     (_phi, "phi", "e_p and e_f against the boundary layer, and the (Gamma_c, phi) plane"),

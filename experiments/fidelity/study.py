@@ -284,6 +284,7 @@ def run_fidelity(
     data = {
         "meta": meta,
         "paper": {s: dict(PAPER_TABLE3[s]) for s in surfaces},
+        "integration": _integrations(params, surfaces),
         "table3": methods,
         "oustaloup_bands": band_rows,
         "grid": {"gamma_c": axes.gamma_c, "phi": axes.phi, "surfaces": by_surface("grid")},
@@ -304,6 +305,18 @@ def run_fidelity(
     data["conclusion"] = conclusion(data)
     data["_traces"] = per[trace_surface]["traces"]  # for the figure; not written to the JSON
     return data
+
+
+def _integrations(params: fj.Params, surfaces: Sequence[str]) -> dict:
+    """Table III (GL full memory) under each plant integration: {surface: {name: row}}."""
+    out = {}
+    for surface in surfaces:
+        out[surface] = {}
+        for integration in ("hybrid", "paper"):
+            config = make_config(surface, integration=integration)
+            metrics = fj.simulate(params, config, series=False).metrics
+            out[surface][integration] = _table_row(metrics_dict(metrics))
+    return out
 
 
 def _variants(plan: Plan, preset: Mapping[str, float], per: Mapping[str, dict]) -> dict:
