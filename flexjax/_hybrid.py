@@ -23,11 +23,12 @@ A substep of length h with V held (``substep``):
    state interpolated there and its mode switched: a stop sticks when the holding torque is
    within +-Gamma_c, else the motor slides the other way; a breakaway slides towards the
    holding torque; the wall is entered or left;
-4. the rest of the substep in the new modes: a substep of its own, locating one event
-   fewer (``EVENTS_PER_SUBSTEP``), then one RK4 step.
+4. the rest of the substep in the new modes: one RK4 step (with ``EVENTS_PER_SUBSTEP`` > 1,
+   a substep of its own, locating one event fewer).
 
-Up to two events per substep are located; a third inside the same substep is caught by
-the next substep's settle, to first order. ``Config.substeps`` > 1 shrinks that too.
+One event per substep is located; a second inside the same substep (rare: a few events
+per run happen at all) is caught by the next substep's settle, to first order.
+``Config.substeps`` > 1 shrinks that too.
 Values the many consumers of the event work read are computed once (``materialize``).
 """
 
@@ -48,7 +49,10 @@ from ._plant import (
     rk4,
 )
 
-EVENTS_PER_SUBSTEP = 2  # located in one substep; a third is caught by the next substep
+# Events located in one substep; the next one is caught by the next substep's settle. 2
+# changed no measured J (the stiff-wall case of tuning.PLANT_SUBSTEPS included) and made
+# reverse-mode compiles ~1.4x longer.
+EVENTS_PER_SUBSTEP = 1
 # Newton iterations from the secant start: J converged to roundoff at 2 (the same digits
 # at 3 and 4, measured on the tuning study's gain sets).
 NEWTON_ITERATIONS = 2

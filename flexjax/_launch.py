@@ -106,6 +106,9 @@ def _stop(procs: Sequence[subprocess.Popen]) -> None:
         proc.wait()
 
 
+GRACE_S = 1.0  # after a failure, how long the others may take to exit on their own
+
+
 def run_local_processes(commands: Sequence[Sequence[str]], *, env=None, poll_s=0.05) -> None:
     """Run ``commands`` (one per process, process ``i`` is ``commands[i]``) at once.
 
@@ -115,6 +118,8 @@ def run_local_processes(commands: Sequence[Sequence[str]], *, env=None, poll_s=0
     process has exited with 0. As soon as one fails, the others are killed (SIGKILL) and
     ``ChildProcessError`` says ``process i of n exited with code c: <its last line>`` (or
     ``was killed by SIGKILL``); an interrupt or a SIGTERM of this process kills them too.
+    When several fail at about the same time (within ``GRACE_S``), the lowest-numbered one is
+    named (process 0's error is usually the cause of the others').
     """
     n = len(commands)
     if n == 0:
@@ -143,6 +148,11 @@ def run_local_processes(commands: Sequence[Sequence[str]], *, env=None, poll_s=0
             while failed is None and any(proc.poll() is None for proc in procs):
                 failed = next((i for i, p in enumerate(procs) if p.poll() not in (None, 0)), None)
                 time.sleep(poll_s)
+            if failed is not None:  # the others' own exits, for a moment: report the first
+                deadline = time.monotonic() + GRACE_S
+                while time.monotonic() < deadline and any(p.poll() is None for p in procs):
+                    time.sleep(poll_s)
+                failed = next(i for i, p in enumerate(procs) if p.poll() not in (None, 0))
         finally:
             _stop(procs)
             for pump in pumps:

@@ -19,8 +19,8 @@ from experiments.fidelity.analysis import surface_name
 from experiments.options import make_config
 
 TOP_KEYS = {
-    "meta", "paper", "table3", "oustaloup_bands", "grid", "gamma_c", "phi", "degree",
-    "findings", "conclusion",
+    "meta", "paper", "integration", "table3", "oustaloup_bands", "grid", "gamma_c", "phi",
+    "degree", "findings", "conclusion",
 }  # fmt: skip
 COLUMNS = ("e_p_deg", "e_f_N", "rmse", "rmsv_V")
 # Observed in the quick study (PD^mu, N = 5, band 1e-3...1e3 rad/s): |d e_p| 2e-5 deg,
@@ -70,6 +70,21 @@ def test_json_has_the_documented_keys(study):
     assert "fidelity_gamma_c.png" in report
     committed = docs.read_text()
     assert "## Conclusion" in committed and "](fidelity_" not in committed  # no figure links
+
+
+@pytest.mark.slow
+def test_table3_under_both_integrations(study):
+    """The study's runs are the default (hybrid) plant's: its GL row is the hybrid row of the
+    integration table; the paper integration's row is beside it, and the report shows both."""
+    out, _, data = study
+    runs = data["integration"]["pd_mu"]
+    assert set(runs) == {"hybrid", "paper"}
+    gl = data["table3"]["gl_full"]["rows"]["pd_mu"]
+    for key in COLUMNS:
+        assert runs["hybrid"][key] == pytest.approx(gl[key], rel=1e-12)
+    assert any(runs["paper"][key] != runs["hybrid"][key] for key in COLUMNS)
+    report = (out / "fidelity.md").read_text()
+    assert "## 0. The plant's integration" in report and "paper integration" in report
 
 
 @pytest.mark.slow
