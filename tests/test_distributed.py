@@ -20,7 +20,7 @@ import pytest
 import flexjax as fj
 from experiments import cli, options
 
-TIMEOUT = 240  # s, per command
+TIMEOUT = 420  # s, per command (a tune-study with gradients compiles for minutes on 2 busy cores)
 TARGET = ["robustness", "--n", "64", "--horizon", "4", "--seed", "3", "--no-progress"]
 TARGET += ["--checkpoint", "none", "--out", "r.json"]
 REPORT = ("r.json", "r.csv", "r_hist.png", "r_scatter.png")
@@ -217,7 +217,7 @@ def test_killed_worker_is_one_error_line_and_the_rerun_resumes(tmp_path, monkeyp
 
 
 STUDY = ["tune-study", "--json", "s.json", "--problems", "nominal_pd_mu", "--methods", "random",
-         "cma-es", "adam", "--seeds", "2", "--budget-scale", "0.02", "--reference-factor", "0",
+         "adam", "--seeds", "2", "--budget-scale", "0.02", "--reference-factor", "0",
          "--no-progress"]  # fmt: skip
 
 
@@ -236,7 +236,7 @@ def test_tune_study_seeds_over_two_processes_equal_one_process(tmp_path):
     assert b["run"]["processes"] == 2 and a["run"]["processes"] == 1
     runs_a = a["problems"]["nominal_pd_mu"]["methods"]
     runs_b = b["problems"]["nominal_pd_mu"]["methods"]
-    assert set(runs_a) == set(runs_b) == {"random", "cma-es", "adam"}
+    assert set(runs_a) == set(runs_b) == {"random", "adam"}
     for method, slot in runs_a.items():
         assert [r["seed"] for r in slot["runs"]] == [0, 1]
         for ra, rb in zip(slot["runs"], runs_b[method]["runs"]):

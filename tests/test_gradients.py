@@ -131,7 +131,16 @@ def test_grouped_checkpoints_change_neither_values_nor_gradients():
     32 blocks, 5 groups of 6 plus 2 blocks outside any group."""
     for horizon in (3.5, 3.1):
         configs = [
-            fj.Config(horizon=horizon, t_c=1.0, t_p=2.0, t_steady=3.0, remat_groups=groups)
+            # the checkpoints are the fractional operator's: the paper integration's plant
+            # (no event branch) compiles the reverse mode ~3x faster
+            fj.Config(
+                horizon=horizon,
+                t_c=1.0,
+                t_p=2.0,
+                t_steady=3.0,
+                remat_groups=groups,
+                integration="paper",
+            )  # fmt: skip
             for groups in (True, False)
         ]
 

@@ -272,8 +272,8 @@ def _integration(data: Mapping) -> list[str]:
         return []
     lines = _section(
         "0. The plant's integration",
-        "Every study below runs the default plant, Coulomb friction (5) and the wall (10) as a "
-        "hybrid system with the stick-slip events located (converged: the answer does not "
+        "flexjax's default plant treats Coulomb friction (5) and the wall (10) as a "
+        "hybrid system, the stick-slip events located (converged: the answer does not "
         "depend on the plant's step, docs/model.md). Table III under it and under the paper's "
         "integration ((5) inside every RK4 stage, `--integration paper`, as Table III was "
         "first reproduced), GL full memory:",
