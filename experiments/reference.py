@@ -133,18 +133,20 @@ def plant_rhs(
     return dth_l, ddth_l, dth_t, ddth_t
 
 
-def rk4_step(x, V, dt, plant, env, stick_threshold):
-    """One classical RK4 step of the true plant with V held (friction/contact at every stage)."""
-    k1 = plant_rhs(x, V, plant, env, stick_threshold)
-    x2 = tuple(xi + 0.5 * dt * ki for xi, ki in zip(x, k1))
-    k2 = plant_rhs(x2, V, plant, env, stick_threshold)
-    x3 = tuple(xi + 0.5 * dt * ki for xi, ki in zip(x, k2))
-    k3 = plant_rhs(x3, V, plant, env, stick_threshold)
-    x4 = tuple(xi + dt * ki for xi, ki in zip(x, k3))
-    k4 = plant_rhs(x4, V, plant, env, stick_threshold)
+def rk4(rhs, x, dt):
+    """One classical RK4 step of x' = rhs(x) of length dt."""
+    k1 = rhs(x)
+    k2 = rhs(tuple(xi + 0.5 * dt * ki for xi, ki in zip(x, k1)))
+    k3 = rhs(tuple(xi + 0.5 * dt * ki for xi, ki in zip(x, k2)))
+    k4 = rhs(tuple(xi + dt * ki for xi, ki in zip(x, k3)))
     return tuple(
         xi + dt / 6.0 * (a + 2.0 * b + 2.0 * c + d) for xi, a, b, c, d in zip(x, k1, k2, k3, k4)
     )
+
+
+def rk4_step(x, V, dt, plant, env, stick_threshold):
+    """One classical RK4 step of the true plant with V held (friction/contact at every stage)."""
+    return rk4(lambda y: plant_rhs(y, V, plant, env, stick_threshold), x, dt)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -177,13 +179,7 @@ def mode_rhs(x, V, mode, plant, env):
 
 
 def _rk4_modes(x, V, dt, mode, plant, env):
-    k1 = mode_rhs(x, V, mode, plant, env)
-    k2 = mode_rhs(tuple(a + 0.5 * dt * b for a, b in zip(x, k1)), V, mode, plant, env)
-    k3 = mode_rhs(tuple(a + 0.5 * dt * b for a, b in zip(x, k2)), V, mode, plant, env)
-    k4 = mode_rhs(tuple(a + dt * b for a, b in zip(x, k3)), V, mode, plant, env)
-    return tuple(
-        a + dt / 6.0 * (p + 2.0 * q + 2.0 * r + s) for a, p, q, r, s in zip(x, k1, k2, k3, k4)
-    )
+    return rk4(lambda y: mode_rhs(y, V, mode, plant, env), x, dt)
 
 
 def _holding(x, V, plant):
