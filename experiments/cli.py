@@ -40,6 +40,9 @@ COMMANDS: dict[str, Command] = {
     "tune-study": Command(
         "experiments.tune_study", "every tuning method on every problem, several seeds (JSON)"
     ),
+    "landscape": Command(
+        "experiments.tune_landscape", "J along segments between tuned optima, both integrations"
+    ),
     "fig8": Command("experiments.fig8", "Fig. 8: environment stiffness k_e sweep"),
     "fig9": Command("experiments.fig9", "Fig. 9: environment damping v_e sweep"),
     "fig10": Command("experiments.fig10", "Fig. 10: hypothetical stiffness k_e* sweep"),

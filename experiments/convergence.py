@@ -28,7 +28,8 @@ from . import options
 from .common import enable_x64
 
 ROOT = Path(__file__).resolve().parents[1]
-STUDIES = sorted((ROOT / "docs" / "data").glob("tune_study*.json"))
+STUDY_ROOT = ROOT / "docs" / "data"
+STUDIES = sorted(STUDY_ROOT.glob("**/tune_study*.json"))
 TOLERANCE = 1e-4  # relative change of J, RMSE, RMSV allowed at the default plant step
 PAPER_K = (1, 2, 16, 1024)
 HYBRID_K = (1, 2, 16)
@@ -52,7 +53,7 @@ def _study_runs():
         for name, problem in study["problems"].items():
             for method, entry in problem["methods"].items():
                 for run in entry["runs"]:
-                    yield path.name, name, method, run
+                    yield str(path.relative_to(STUDY_ROOT)), name, method, run
 
 
 def _tuned(problem_name: str, gains: dict):
@@ -85,7 +86,9 @@ def friction_table(quick: bool) -> dict:
 
     import flexjax as fj
 
-    nominal = json.loads((ROOT / "docs" / "data" / "tune_study.json").read_text())
+    nominal = json.loads(
+        (ROOT / "docs" / "data" / "paper_integration" / "tune_study.json").read_text()
+    )
     methods = nominal["problems"]["nominal_pd_mu"]["methods"]
 
     def run_of(method, seed):

@@ -43,6 +43,17 @@ def positive(text: str) -> float:
     return value
 
 
+def nonnegative(text: str) -> float:
+    """An argparse type: a finite number >= 0 (weights)."""
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not (math.isfinite(value) and value >= 0):
+        raise argparse.ArgumentTypeError(f"{text!r}; allowed: a finite number >= 0")
+    return value
+
+
 def check_outputs(files: Mapping[str, str | os.PathLike | None]) -> None:
     """``ValueError`` naming the option and the path of the first output file (option ->
     path; None: not asked for) that cannot be written (:func:`flexjax.check_output_file`)."""
@@ -66,6 +77,19 @@ def coordinator(text: str) -> str:
     except ValueError as exc:
         raise argparse.ArgumentTypeError(str(exc).strip()) from None
     return text
+
+
+PRICES = ("measured", "model")
+
+
+def add_price(parser: argparse.ArgumentParser) -> None:
+    """--price: what a gradient is charged in simulations."""
+    parser.add_argument(
+        "--price", choices=PRICES, default="measured",
+        help="a gradient's price in simulations: 'measured' on this machine at the start "
+        "(cached per machine, tuning.priced; default) or the fixed cost 'model' of "
+        "tuning/_cost.py",
+    )  # fmt: skip
 
 
 def add_processes(parser: argparse.ArgumentParser) -> None:

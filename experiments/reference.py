@@ -576,7 +576,8 @@ def metrics_reference(
 
     Written from SPEC.md independently of ``flexjax``.  Windows are by integer sample index:
     e_p over k ≤ round(t_c/dt) (true tip angle, degrees), e_f over k ≥ round(t_p/dt) (true
-    force, N), steady force = mean F_e over k ≥ round(t_steady/dt).  RMSV over all samples.
+    force, N), steady force = mean F_e over k ≥ round(t_steady/dt).  RMSV over all samples;
+    the chattering measure is the total variation Σ|u_k − u_(k−1)| over the run per second.
     ``n_saturated`` counts |u| > v_sat; since V = clip(u, −v_sat, v_sat) this is exactly the
     number of samples where |u| > |V| (so v_sat need not be passed in).
     """
@@ -606,4 +607,5 @@ def metrics_reference(
         "f_steady_N": float(np.mean(F_e[k_s:])),
         "u_max_V": float(np.max(np.abs(u))),
         "n_saturated": float(np.count_nonzero(np.abs(u) > np.abs(V))),
+        "chatter_V_per_s": float(np.sum(np.abs(np.diff(u)))) / t_f,
     }

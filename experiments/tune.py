@@ -95,6 +95,8 @@ class Options:
     history: int | None = None  # None: full memory (fractional="soe"); N: GL history
     rmsv_cap: float | None = None
     popsize: int = 16
+    chatter_weight: float = 0.0
+    price: str = "measured"
     progress: bool = True
 
     def __post_init__(self):
@@ -102,6 +104,10 @@ class Options:
             raise ValueError(f"mode {self.mode!r}; allowed: {list(MODES)}")
         if self.method not in METHODS:
             raise ValueError(f"--method {self.method!r}; allowed: {list(METHODS)}")
+        if self.price not in options.PRICES:
+            raise ValueError(f"--price {self.price!r}; allowed: {list(options.PRICES)}")
+        if not (np.isfinite(self.chatter_weight) and self.chatter_weight >= 0):
+            raise ValueError(f"--chatter-weight {self.chatter_weight!r}; allowed: a number >= 0")
         for name, (option, low) in COUNTS.items():
             value = getattr(self, name)
             if value is None and name == "iters":
@@ -144,11 +150,18 @@ def run_tune(opts: Options) -> dict:
     space = tu.Space.create(extras=opts.extras, dt=config.dt, tie_L=not opts.split_L)
     objective = objective_of(opts, space, base, config)
     z0 = space.from_params(base)
-    settings = method_of(opts, objective)
+    price = {"sims": objective.gradient_sims, "source": "model"}
+    known = tu.cached_price(objective) if opts.price == "measured" else None
+    if known:  # checkpoints are checked with the price they were charged, before any run
+        objective = objective.replace(gradient_price=known["sims"])
     cmaes = tu.CMAES(popsize=opts.popsize, seed=opts.seed)
     if opts.resume:
-        for name, method in (("tuned", settings), ("cmaes", cmaes)):
+        for name, method in (("tuned", method_of(opts, objective)), ("cmaes", cmaes)):
             tu.check_checkpoint(directory / CHECKPOINTS[name], objective, z0, method)
+    if opts.price == "measured":
+        objective, price = tu.priced(objective, z0)
+        price["source"] = "measured"
+    settings = method_of(opts, objective)
     directory.mkdir(parents=True, exist_ok=True)
     start_from = dict(resume=opts.resume, progress=opts.progress)
 
@@ -178,6 +191,7 @@ def run_tune(opts: Options) -> dict:
     ranges = tu.robust_ranges(base, opts.uncertainty)
     held = tu.held_out_batch(base, opts.n_held_out, ranges=ranges)
     results = {"run": _run_record(opts, config, exact_config, objective, settings=settings)}
+    results["run"]["gradient_price"] = price
     results["held_out"] = {}
     results["step_check"] = {}
     for method, z in points.items():
@@ -242,9 +256,7 @@ def _run_record(opts, config, exact_config, objective, *, settings) -> dict:
         "tunables": objective.space.describe(),
         "aggregation": objective.aggregation,
         "n_scenarios_tuning": objective.n_scenarios,
-        "gradient_sims": tu.gradient_sims(
-            objective.mode, objective.n_scenarios, objective.space.dim
-        ),
+        "gradient_sims": objective.gradient_sims,
         "n_held_out": opts.n_held_out,
         "held_out_seed": tu.HELD_OUT_SEED,
         "uncertainty": tu.robust_ranges(uncertainty=opts.uncertainty),
@@ -358,6 +370,12 @@ def _add_tuning_arguments(group, d: Options) -> None:
         "--popsize", type=options.count(2), default=d.popsize,
         help=f"CMA-ES and random-search population, >= 2 (default {d.popsize})",
     )  # fmt: skip
+    group.add_argument(
+        "--chatter-weight", type=options.nonnegative, default=d.chatter_weight, metavar="S",
+        help="add this weight (s) times the chattering measure (total variation of u per "
+        "second, V/s) to J of every scenario (default 0: off)",
+    )  # fmt: skip
+    options.add_price(group)
     group.add_argument("--quiet", action="store_true", help="no progress lines")
 
 

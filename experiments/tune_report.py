@@ -29,6 +29,12 @@ def _f(value, width=7, digits=4) -> str:
     return f"{value:{width}.{digits}f}"
 
 
+def _priced(run: dict) -> str:
+    if run.get("gradient_price", {}).get("source") == "measured":
+        return "its wall clock measured on this machine"
+    return "the fixed cost model's charge"
+
+
 def format_table(results: dict) -> str:
     """The comparison table (nominal scenario, held-out batch, budget, wall time)."""
     run = results["run"]
@@ -45,7 +51,7 @@ def format_table(results: dict) -> str:
         f"{'':15} {'nominal scenario':^39} | {f'held-out ({n_held}): mean / worst':^41} |",
         f"{'method':15} {'J':>7} {'RMSE':>7} {'RMSV':>7} {'e_p':>7} {'e_f':>7} | "
         f"{'J':>13} {'RMSE':>13} {'RMSV':>13} | {'div':>3} {'reg':>4} "
-        f"{'dJ(h/2)':>7} {'J(T/2)':>7} {'sims':>6} {'wall':>6}",
+        f"{'dJ(h/2)':>7} {'J(T/2)':>7} {'chat':>5} {'sims':>6} {'wall':>6}",
     ]
     text = {**METHOD_TEXT, "tuned": results["tuned_run"]["label"]}
     for m in METHODS:
@@ -59,14 +65,16 @@ def format_table(results: dict) -> str:
             f"{_f(h['rmsv_V'], 6, 3)}/{_f(h['rmsv_V_worst'], 6, 3)} | "
             f"{h['n_diverged']:>3} {h['fraction_regulating']:>4.0%} "
             f"{s['plant']['rel_change']:>7.0e} {_f(s['controller']['J'])} "
+            f"{_f(r.get('chatter_V_per_s'), 5, 2)} "
             f"{results['n_sims'][m]:>6} {'-' if wall is None else f'{wall:.0f}s':>6}"
         )
     lines.append(
         "div: diverged held-out scenarios; reg: held-out share regulating within 2 % of F_d; "
         "dJ(h/2): relative change of nominal J with the plant step halved (must stay <= "
         f"{tu.PLANT_STEP_TOLERANCE:.0e}); J(T/2): nominal J of the controller at period T/2 "
-        f"(another controller, reported); sims: simulations charged (a {run['gradient_mode']}-mode "
-        f"gradient = {results['run']['gradient_sims']} sims, its measured wall clock); wall: "
+        f"(another controller, reported); chat: total variation of u per second, V/s "
+        f"(chattering); sims: simulations charged (a {run['gradient_mode']}-mode "
+        f"gradient = {results['run']['gradient_sims']} sims, {_priced(run)}); wall: "
         "search time, compile included, summed over resumed runs"
     )
     if "training" in results:

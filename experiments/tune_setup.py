@@ -23,11 +23,12 @@ import tuning as tu
 
 from . import options
 
-METHODS = ("gradient-cma-es", "guided", "gradient")  # what tune runs; the first is the default
+METHODS = ("gradient-cma-es", "guided", "quasi-newton", "gradient")  # the first is the default
 DEFAULT_METHOD = METHODS[0]  # the tuning study's winner (docs/tuning.md)
 METHOD_TEXT = {
     "gradient-cma-es": "gradient CMA-ES",
     "guided": "guided search",
+    "quasi-newton": "quasi-Newton search",
     "gradient": "gradient",
 }
 
@@ -64,9 +65,12 @@ def method_of(opts, objective: tu.Objective):
     if opts.method == "gradient-cma-es":
         lines = max(1, opts.popsize // 4)  # 4 of 16, as in the tuning study
         return tu.GradientCMAES(popsize=opts.popsize, n_line=lines, seed=opts.seed)
-    if opts.method == "guided":
-        return tu.GuidedSearch(popsize=opts.popsize, n_line=opts.popsize // 2, seed=opts.seed)
-    per = tu.gradient_sims(objective.mode, objective.n_scenarios, objective.space.dim)
+    if opts.method in ("guided", "quasi-newton"):
+        memory = tu.QUASI_NEWTON_MEMORY if opts.method == "quasi-newton" else 0
+        return tu.GuidedSearch(
+            popsize=opts.popsize, n_line=opts.popsize // 2, seed=opts.seed, memory=memory
+        )
+    per = objective.gradient_sims
     iters = opts.iters if opts.iters is not None else max(opts.budget // per, 1)
     return tu.Settings(optimizer=opts.optimizer, iters=iters, learning_rate=opts.learning_rate)
 
@@ -81,7 +85,7 @@ def run_method(opts, objective: tu.Objective, z0, checkpoint: Path, label: str) 
                      opts.method)  # fmt: skip
     r = tu.search(objective, z0, opts.budget, method, **start)
     grads = (r.n_sims - len(r.history) * method.popsize * objective.n_scenarios) // max(
-        tu.gradient_sims(objective.mode, objective.n_scenarios, objective.space.dim), 1
+        objective.gradient_sims, 1
     )
     return Tuned(r.z, r.J, r.n_sims, r.history, r.wall_s, len(r.history), int(grads), "budget",
                  opts.method)  # fmt: skip
@@ -95,7 +99,10 @@ def objective_of(opts, space: tu.Space, base: fj.Params, config: fj.Config) -> t
     else:
         ranges = tu.robust_ranges(base, opts.uncertainty)
         params = tu.training_batch(base, opts.n_train, seed=opts.seed, ranges=ranges).params
-    return tu.Objective(space, config, params, aggregation=opts.aggregation, rmsv_cap=opts.rmsv_cap)
+    return tu.Objective(
+        space, config, params, aggregation=opts.aggregation, rmsv_cap=opts.rmsv_cap,
+        chatter_weight=opts.chatter_weight,
+    )  # fmt: skip
 
 
 def settings_record(opts, method) -> dict:

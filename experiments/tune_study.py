@@ -62,6 +62,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--reference-factor", type=options.count(0), default=10,
         help="budget factor of the reference run of the best method (default 10; 0: none)",
     )  # fmt: skip
+    parser.add_argument(
+        "--chatter-weight", type=options.nonnegative, default=0.0,
+        help="add this weight (s) times the chattering measure (V/s) to every J_i (default 0)",
+    )  # fmt: skip
+    options.add_price(parser)
     parser.add_argument("--resume", action="store_true", help="keep the runs PATH holds")
     parser.add_argument("--no-progress", action="store_true", help="no progress lines")
     options.add_processes(parser)
@@ -159,19 +164,34 @@ def run(args) -> int:
     for name in names:
         default = tu.problem(name).budget
         prob = tu.problem(name, budget=max(int(round(default * args.budget_scale)), 16))
+        if args.chatter_weight:
+            prob = tu.with_objective(prob, chatter_weight=args.chatter_weight)
+        price = {"sims": prob.objective.gradient_sims, "source": "model"}
+        if args.price == "measured":  # process 0 measures (or reads its cache), all charge it
+            price = {**tu.priced_problem(prob)[1], "source": "measured"} if rank == 0 else None
+            if n_proc > 1:
+                price = fj.gather_objects(price)[0]
+            prob = tu.with_objective(prob, gradient_price=price["sims"])
         entry = data["problems"].get(name)
-        if entry is None or entry.get("budget", {}).get("sims") != prob.budget:
+        same = entry is not None and entry.get("budget", {}).get("sims") == prob.budget
+        same = same and entry.get("gradient_price", {}).get("sims") == price["sims"]
+        if not same or entry.get("chatter_weight", 0.0) != args.chatter_weight:
             entry = {"methods": {}}
         entry.update(
             dimension=prob.dimension,
-            budget={"sims": prob.budget, "unit": "simulations of tuning/_cost.py"},
+            budget={"sims": prob.budget, "unit": "simulations (tuning/_price.py)"},
             gradient_mode=prob.objective.mode,
+            gradient_price=price,
+            chatter_weight=args.chatter_weight,
             n_scenarios=prob.objective.n_scenarios,
         )
+        if "table_ii" not in entry and main:
+            entry["table_ii"] = tu.table_ii(prob)
         data["problems"][name] = entry
-        own = mine["problems"].setdefault(name, {"budget": prob.budget, "methods": {}})
-        if own.get("budget") != prob.budget:
-            own.update(budget=prob.budget, methods={})
+        setting = {"budget": prob.budget, "price": price["sims"], "chatter": args.chatter_weight}
+        own = mine["problems"].setdefault(name, {**setting, "methods": {}})
+        if any(own.get(key) != value for key, value in setting.items()):
+            own.update(setting, methods={})
         for index, (problem, method, seed) in enumerate(work):
             # run r of the study is process r % N's, whatever is already done
             if problem != name or index % n_proc != rank:
@@ -218,25 +238,30 @@ def run(args) -> int:
 
 
 def _reference(entry: dict, prob, args, start) -> None:
-    """J*: the best J of every run and of a longer run of the best method."""
+    """J*: the best J of every run and of every longer run of the best method so far
+    (``references``: one per method and budget; a study resumed with more methods keeps the
+    earlier ones, so J* never forgets a point it reached)."""
     runs = {m: v["runs"] for m, v in entry["methods"].items() if v["runs"]}
     best_method = min(runs, key=lambda m: np.median([r["J"] for r in runs[m]]))
-    reference = entry.get("reference")
+    references = entry.setdefault("references", [])
+    old = entry.get("reference")
+    if old and not any(_same_reference(old, r) for r in references):
+        references.append(old)
     budget = prob.budget * args.reference_factor
-    same = bool(reference) and (reference["method"], reference["sims_budget"]) == (
-        best_method,
-        budget,
-    )
-    if args.reference_factor and not same:
+    wanted = {"method": best_method, "sims_budget": budget}
+    if args.reference_factor and not any(_same_reference(wanted, r) for r in references):
         result = tu.run_method(prob, best_method, 0, budget=budget)
-        reference = {"method": best_method, "seed": 0, "sims_budget": budget, **result}
-        entry["reference"] = reference
+        references.append({**wanted, "seed": 0, **result})
         if not args.no_progress:
             print(
                 f"[{time.perf_counter() - start:6.0f} s] {prob.name} reference ({best_method}, "
                 f"{budget} sims): J {result['J']:.5f}", file=sys.stderr, flush=True,
             )  # fmt: skip
-    values = [r["J"] for rs in runs.values() for r in rs]
-    if reference:
-        values.append(reference["J"])
+    values = [r["J"] for rs in runs.values() for r in rs] + [r["J"] for r in references]
+    if references:
+        entry["reference"] = min(references, key=lambda r: r["J"])
     entry["reference_J"] = float(min(values))
+
+
+def _same_reference(a: dict, b: dict) -> bool:
+    return (a["method"], a["sims_budget"]) == (b["method"], b["sims_budget"])

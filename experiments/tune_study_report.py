@@ -136,6 +136,29 @@ def plot_sweep(data: dict, out: Path) -> Path:
         return save_figure(fig, out)
 
 
+def _regime(runs: list) -> str:
+    rows = [r["regime"] for r in runs if "regime" in r]
+    if not rows:
+        return "-"
+    stuck = np.median([r["stuck_fraction"] for r in rows])
+    changes = np.median([r["mode_changes"] for r in rows])
+    volts = np.median([r["V_mean"] for r in rows])
+    return f"{stuck:.2f} / {changes:g} / {volts:.3f} V"
+
+
+def _chatter(row: dict) -> str:
+    if "median_chatter_V_per_s" not in row:
+        return "-"
+    return f"{row['median_chatter_V_per_s']:.2f} ({row['n_chattering']})"
+
+
+def _baseline(entry: dict) -> str:
+    base = entry.get("table_ii")
+    if not base:
+        return ""
+    return f"; Table II: J = {base['J']:.5f}, chatter {base['chatter_V_per_s']:.2f} V/s"
+
+
 def format_markdown(data: dict) -> str:
     """The summary as Markdown tables (one per problem), for papers and docs."""
     out = []
@@ -144,14 +167,16 @@ def format_markdown(data: dict) -> str:
         out.append(
             f"**{name}** (d = {entry['dimension']}, {entry['budget']['sims']} simulations, "
             f"{entry['gradient_mode']}-mode gradients, {seeds} seeds; J* = {star:.5f}; equal "
-            f"wall clock = {summary['equal_wall_s']:.1f} s)\n"
+            f"wall clock = {summary['equal_wall_s']:.1f} s{_baseline(entry)})\n"
         )
         held = any("held_out" in r for m in entry["methods"].values() for r in m["runs"])
         head = "| method | gradient | median J (min - max) | regret | regret at equal wall clock "
         head += "| median wall s | max J change, plant step / 2 | controller T / 2 | Lyapunov |"
+        head += f" chatter V/s, median (runs > {tu.CHATTER_FLAG:g}x Table II) |"
+        head += " t >= 5 s: stuck share / mode changes / V (median) |"
         head += " held-out mean / worst J |" if held else ""
         out.append(head)
-        out.append("|" + "---|" * (10 if held else 9))
+        out.append("|" + "---|" * (12 if held else 11))
         for method, row in summary["methods"].items():
             runs = entry["methods"][method]["runs"]
             checks = [r["step_check"] for r in runs if "step_check" in r]
@@ -168,6 +193,8 @@ def format_markdown(data: dict) -> str:
                 f"{max(steps):.1e}" if steps else "-",
                 f"{max(periods):.2%}" if periods else "-",
                 ("all pass" if all(lyap) else "FAIL") if lyap else "-",
+                _chatter(row),
+                _regime(runs),
             ]
             if held:
                 rows = [r["held_out"] for r in runs if "held_out" in r]

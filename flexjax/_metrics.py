@@ -1,5 +1,11 @@
 """Performance criteria of section 5 (eqs. (49), (50)) and run diagnostics.
 
+Beside J's criteria, a chattering measure the paper argues qualitatively (Sec. 6.5: sat()
+and the observer remove chattering) and J does not see: the total variation of the control
+voltage per second, ``chatter_V_per_s = sum_k |u_k - u_(k-1)| / t_f`` (V/s). A smooth
+command moving once from 0 to V and back adds 2|V|; a command switching between 4.1 and 5 V
+every sample adds 0.9 V per millisecond (900 V/s).
+
 Accumulated sample by sample inside the scan, so no time series has to be kept.
 """
 
@@ -29,6 +35,8 @@ class MetricSums(NamedTuple):
     first_contact: jnp.ndarray  # first sample index in contact mode, -1 if none
     u_max: jnp.ndarray  # max |u|
     n_saturated: jnp.ndarray  # samples with |u| > V_sat
+    u_variation: jnp.ndarray  # sum |u_k - u_(k-1)|, k >= 1 (total variation of u)
+    u_previous: jnp.ndarray  # u of the last sample added
 
 
 class Metrics(NamedTuple):
@@ -43,6 +51,7 @@ class Metrics(NamedTuple):
     u_max_V: jnp.ndarray  # max |u|, V
     n_saturated: jnp.ndarray  # number of samples with |u| > V_sat
     status: jnp.ndarray  # 0 ok, 1 saturated, 2 diverged
+    chatter_V_per_s: jnp.ndarray  # total variation of u per second, sum |u_k - u_(k-1)| / t_f
 
 
 def init_sums(dtype) -> MetricSums:
@@ -56,6 +65,8 @@ def init_sums(dtype) -> MetricSums:
         first_contact=jnp.array(-1, jnp.int32),
         u_max=zero,
         n_saturated=jnp.array(0, jnp.int32),
+        u_variation=zero,
+        u_previous=zero,
     )
 
 
@@ -86,6 +97,8 @@ def accumulate(
         first_contact=jnp.where(first, k.astype(jnp.int32), sums.first_contact),
         u_max=jnp.maximum(sums.u_max, jnp.abs(u)),
         n_saturated=sums.n_saturated + (jnp.abs(u) > v_sat).astype(jnp.int32),
+        u_variation=sums.u_variation + jnp.where(k >= 1, jnp.abs(u - sums.u_previous), zero),
+        u_previous=u,
     )
     return jax.tree.map(lambda a, b: jnp.where(active, a, b), new, sums)
 
@@ -109,4 +122,5 @@ def finalize(sums: MetricSums, dt, horizon, n_steady, diverged) -> Metrics:
         u_max_V=sums.u_max,
         n_saturated=sums.n_saturated,
         status=status.astype(jnp.int32),
+        chatter_V_per_s=sums.u_variation / horizon,
     )

@@ -2,6 +2,7 @@
 
 import os
 import sys
+import tempfile
 
 import jax
 
@@ -9,3 +10,6 @@ jax.config.update("jax_enable_x64", True)
 jax.config.update("jax_numpy_rank_promotion", "raise")
 
 sys.path.insert(0, os.path.dirname(__file__))
+
+# Gradient prices measured by the tests go to a cache of their own, not the user's.
+os.environ.setdefault("FLEXJAX_CACHE_DIR", tempfile.mkdtemp(prefix="flexjax-cache-"))

@@ -15,7 +15,8 @@ import pytest
 from experiments import cli, common
 
 SURFACES = ["pd", "pid", "pd_mu", "pi_lambda_d_mu"]
-KEYS = {"e_p_deg", "e_f_N", "rmse", "rmsv_V", "t_contact_s", "f_steady_N", "u_max_V", "status"}
+KEYS = {"e_p_deg", "e_f_N", "rmse", "rmsv_V", "t_contact_s", "f_steady_N", "u_max_V", "status",
+        "chatter_V_per_s"}  # fmt: skip
 ROOT = Path(__file__).resolve().parents[1]
 
 

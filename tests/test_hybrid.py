@@ -15,7 +15,7 @@ from flexjax._hybrid import hybrid_step, initial_modes
 from flexjax._plant import PlantState, plant_constants, rk4_step
 
 ROOT = Path(__file__).resolve().parents[1]
-STUDY = json.loads((ROOT / "docs" / "data" / "tune_study.json").read_text())
+STUDY = json.loads((ROOT / "docs" / "data" / "paper_integration" / "tune_study.json").read_text())
 NOMINAL = STUDY["problems"]["nominal_pd_mu"]["methods"]
 
 

@@ -23,6 +23,7 @@ METRICS = [
     "f_steady_N",
     "u_max_V",
     "n_saturated",
+    "chatter_V_per_s",
 ]
 
 CASES = [

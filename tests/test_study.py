@@ -155,6 +155,18 @@ def test_tune_study_cli_writes_the_schema_and_resumes(tmp_path):
             assert r["sims"] <= 51 and abs(r["J"] - (r["rmse"] + r["rmsv_V"])) < 1e-12
     runs = [r["J"] for m in entry["methods"].values() for r in m["runs"]]
     assert entry["reference_J"] <= min(runs)
+    # the gradient's price was measured on this machine, and every run was charged it
+    price = entry["gradient_price"]
+    assert price["source"] == "measured" and price["sims"] >= 1
+    assert price["sims"] == math.ceil(price["gradient_s"] / price["simulation_s"])
+    # Table II's chattering beside every run's, flagged in the summary
+    assert entry["table_ii"]["J"] == pytest.approx(1.843121348, rel=1e-8)
+    for name, method in entry["methods"].items():
+        for r in method["runs"]:
+            assert r["chatter_V_per_s"] > 0 and 0 <= r["regime"]["stuck_fraction"] <= 1
+        flagged = entry["summary"]["methods"][name]["n_chattering"]
+        limit = tu.CHATTER_FLAG * entry["table_ii"]["chatter_V_per_s"]
+        assert flagged == sum(r["chatter_V_per_s"] > limit for r in method["runs"])
     assert (tmp_path / "study_nominal_pd_mu.png").stat().st_size > 0
     # resume: nothing left to run, the same runs
     again = subprocess.run([*cmd, "--resume"], cwd=ROOT, capture_output=True, text=True,
@@ -162,3 +174,125 @@ def test_tune_study_cli_writes_the_schema_and_resumes(tmp_path):
     assert again.returncode == 0, again.stderr
     resumed = json.loads(out.read_text())["problems"]["nominal_pd_mu"]
     assert resumed["methods"] == entry["methods"]
+
+
+def test_landscape_description_finds_minima_jumps_and_agreement():
+    """``describe`` on curves with known answers: a parabola (one minimum, no jump, its exact
+    derivative agreeing with the central difference), the same with a step (one jump), and
+    a wrong derivative (no agreement)."""
+    from experiments.tune_landscape import describe
+
+    t = np.linspace(0, 1, 2001)
+    parabola = (t - 0.3) ** 2
+    curve = {"t": t, "J": parabola, "dJ_dt": 2 * (t - 0.3), "stuck_fraction": 0 * t}
+    out = describe(curve)
+    assert out["minima"] == 1 and out["jumps"] == 0 and out["agree"] == 1.0
+    assert out["t_min"] == pytest.approx(0.3, abs=1e-3) and out["dJ_dt_start"] == -0.6
+    stepped = {**curve, "J": parabola + 0.05 * (t > 0.7)}
+    assert describe(stepped)["jumps"] == 1
+    assert describe({**curve, "dJ_dt": -curve["dJ_dt"]})["agree"] < 0.01
+
+
+@pytest.mark.slow
+def test_tune_landscape_cli_ends_at_the_study_gains(tmp_path):
+    """A short landscape between two gain sets of a study file: J at both ends equals a
+    fresh evaluation of those gains, under both integrations."""
+    study = json.loads(
+        (ROOT / "docs" / "data" / "paper_integration" / "tune_study.json").read_text()
+    )
+    nominal = study["problems"]["nominal_pd_mu"]["methods"]
+    small = {"problems": {"nominal_pd_mu": {"methods": {
+        m: {"runs": nominal[m]["runs"][:1]} for m in ("adam", "random")}}}}  # fmt: skip
+    path = tmp_path / "study.json"
+    path.write_text(json.dumps(small))
+    out = tmp_path / "land"
+    cmd = [sys.executable, "-m", "experiments", "landscape", "--study", str(path),
+           "--points", "5", "--out", str(out)]  # fmt: skip
+    done = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=900)
+    assert done.returncode == 0, done.stderr
+    data = np.load(out / "landscape.npz")
+    space, base = tu.Space.create(), fj.preset("paper")
+    for integration in ("hybrid", "paper"):
+        config = fj.Config(fractional="soe", integration=integration)
+        for t_index, gains in ((0, nominal["adam"]["runs"][0]), (-1, nominal["random"]["runs"][0])):
+            want = tu.evaluate(space, space.from_values(gains["gains"]), base, config)["J"]
+            got = data[f"adam to random/{integration}/J"][t_index]
+            assert got == pytest.approx(want, rel=1e-10), (integration, t_index)
+    assert np.all(np.isfinite(data["adam to random/hybrid/dJ_dt"]))
+    assert (out / "landscape.png").stat().st_size > 0
+
+
+STUDY_FILE = ROOT / "docs" / "data" / "tune_study.json"
+
+
+@pytest.mark.skipif(not STUDY_FILE.exists(), reason="no converged-plant study in docs/data")
+@pytest.mark.parametrize("problem", ["nominal_pd_mu", "scheduled_pd_mu"])
+def test_reported_study_J_is_what_a_fresh_simulate_of_its_params_file_gives(problem, tmp_path):
+    """Every method's best run of the committed study: its gains written as a params file
+    (what ``flexjax tune`` writes) and run by ``flexjax simulate --params`` give the J the
+    study reports (RMSE + RMSV on the exact model, direct full-memory GL sums)."""
+    from experiments import cli, tune_setup
+
+    entry = json.loads(STUDY_FILE.read_text())["problems"][problem]
+    prob = tu.problem(problem)
+    for method, slot in entry["methods"].items():
+        run = min(slot["runs"], key=lambda r: r["J"])
+        params = tune_setup.tuned_params(prob.space, prob.space.from_values(run["gains"]),
+                                         fj.preset("paper"))  # fmt: skip
+        path = tune_setup.write_params(tmp_path / f"{method}.json", params, tu.REPORT_CONFIG)
+        out = tmp_path / f"{method}_simulated.json"
+        assert cli.main(["simulate", "--params", str(path), "--json", str(out)]) == 0
+        metrics = json.loads(out.read_text())["metrics"]
+        assert metrics["rmse"] + metrics["rmsv_V"] == pytest.approx(run["J"], rel=1e-12), method
+        # the total variation sums 10^4 differences of nearly equal voltages: the two compiled
+        # paths (with and without series) round u differently at ~1e-16 V, which those
+        # differences (~1e-4 V per sample) amplify to ~1e-10 relative (measured 4e-10)
+        assert metrics["chatter_V_per_s"] == pytest.approx(run["chatter_V_per_s"], rel=1e-8)
+
+
+def test_quasi_newton_direction_is_the_lbfgs_two_loop():
+    """On a quadratic (y = A s), the two-loop recursion satisfies the secant equation of its
+    newest pair (H y = s), is positive definite, and with d independent pairs of the exact
+    equals the dense BFGS update of the same pairs."""
+    from tuning import _line
+
+    rng = np.random.default_rng(0)
+    d = 5
+    M = rng.standard_normal((d, d))
+    A = M @ M.T + d * np.eye(d)
+    S = rng.standard_normal((3, d))
+    Y = S @ A.T
+    g = rng.standard_normal(d)
+    # dense BFGS: H_0 = (s.y / y.y) I of the newest pair, then each pair oldest first
+    s, y = S[-1], Y[-1]
+    H = (s @ y) / (y @ y) * np.eye(d)
+    for s, y in zip(S, Y):
+        rho = 1 / (y @ s)
+        V = np.eye(d) - rho * np.outer(y, s)
+        H = V.T @ H @ V + rho * np.outer(s, s)
+    np.testing.assert_allclose(_line.quasi_newton(g, S, Y), H @ g, rtol=1e-12)
+    np.testing.assert_allclose(_line.quasi_newton(Y[-1], S, Y), S[-1], rtol=1e-12)
+    assert g @ _line.quasi_newton(g, S, Y) > 0
+
+
+def test_quasi_newton_keeps_only_pairs_with_curvature_and_resumes(short, tmp_path):
+    """memory = 0 is the guided search itself; with memory the first direction is RMSprop's
+    (no pair yet), later ones use the pairs, and a checkpoint resumes bit for bit."""
+    from tuning import _line
+
+    line = _line.Line(0.2, grad_z=np.zeros(2), gradient=np.array([1.0, 0.0]))
+    S, Y = _line._pairs(line, np.array([0.0, 0.0]), np.array([1.0, 0.0]), 4)  # s.y < 0
+    assert S is None and Y is None
+    S, Y = _line._pairs(line, np.array([2.0, 0.0]), np.array([1.0, 0.0]), 4)
+    np.testing.assert_array_equal(S, [[1.0, 0.0]])
+    np.testing.assert_array_equal(Y, [[1.0, 0.0]])
+    objective, z0 = short
+    method = tu.GuidedSearch(seed=2, memory=4)
+    assert method.name == "quasi-newton" and tu.GuidedSearch().name == "guided"
+    whole = tu.search(objective, z0, 160, method, progress=False)
+    path = tmp_path / "q.npz"
+    tu.search(objective, z0, 160, method, checkpoint=path, progress=False)
+    again = tu.search(objective, z0, 160, method, checkpoint=path, resume=True, progress=False)
+    _same(again, whole)
+    with pytest.raises(ValueError, match="memory = -1"):
+        tu.GuidedSearch(memory=-1)

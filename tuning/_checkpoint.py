@@ -31,6 +31,8 @@ _OBJECTIVE_SETTINGS = (
     "weight", "aggregation", "tau", "alpha", "penalty", "rmsv_cap", "cap_weight", "mode",
 )  # fmt: skip
 
+_LATER = ("chatter_weight", "gradient_price")  # a gradient's price changes a run's budget
+
 
 def save_checkpoint(path, arrays: dict, record: dict) -> Path:
     """Write ``arrays`` (name -> array) and ``record`` (JSON-able dict) to ``path`` atomically."""
@@ -74,7 +76,11 @@ def run_fingerprint(objective, z0, settings) -> str:
             settings=fields,
             space=o.space.describe(),
             config=o.config,
-            objective={name: getattr(o, name) for name in _OBJECTIVE_SETTINGS},
+            objective={
+                **{name: getattr(o, name) for name in _OBJECTIVE_SETTINGS},
+                # settings added later enter only when set, so older checkpoints stay valid
+                **{name: getattr(o, name) for name in _LATER if getattr(o, name)},
+            },
             z0=np.asarray(z0, dtype=np.float64),
             params=o.params,
         )

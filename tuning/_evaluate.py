@@ -13,7 +13,8 @@ import flexjax as fj
 from ._objective import _batched
 from ._space import Space
 
-REPORT_METRICS = ("rmse", "rmsv_V", "e_p_deg", "e_f_N", "f_steady_N", "u_max_V")
+REPORT_METRICS = ("rmse", "rmsv_V", "e_p_deg", "e_f_N", "f_steady_N", "u_max_V", "chatter_V_per_s")
+REGULATED_FROM_S = 5.0  # the regulated phase of friction_regime: contact settled
 
 
 def _metrics_numpy(result: fj.Result) -> dict:
@@ -27,7 +28,8 @@ def evaluate(
 ) -> dict:
     """Metrics of the gains ``z`` on ``params`` (one scenario, or a batch: 1-D leaves).
 
-    One scenario: ``{J, rmse, rmsv_V, e_p_deg, e_f_N, f_steady_N, u_max_V, status}``.
+    One scenario: ``{J, rmse, rmsv_V, e_p_deg, e_f_N, f_steady_N, u_max_V,
+    chatter_V_per_s, status}``.
     A batch: the same keys for the mean over non-diverged scenarios, ``<key>_worst`` for the
     worst, plus ``n``, ``n_diverged`` and ``fraction_regulating`` (steady force within
     ``band`` of F_d, flexjax.summarize).
@@ -95,6 +97,22 @@ def step_check(
         "max_rel_change": change(plant),
         "tolerance": tolerance,
         "passed": bool(change(plant) <= tolerance),
+    }
+
+
+def friction_regime(series: dict, dt: float, start_s: float = REGULATED_FROM_S) -> dict:
+    """What the motor's friction does in the regulated phase (t >= ``start_s``) of one run's
+    series (:func:`series_of`): ``stuck_fraction`` (samples with the motor stuck), ``mode_changes``
+    (changes of the friction mode between samples), ``V_mean`` and ``V_std`` (applied voltage).
+    Resting: stuck ~1, few changes; hunting between stick and slip: many changes."""
+    first = int(round(start_s / dt))
+    mode = np.asarray(series["friction"])[first:]
+    V = np.asarray(series["V"])[first:]
+    return {
+        "stuck_fraction": float(np.mean(mode == 0)),
+        "mode_changes": int(np.count_nonzero(np.diff(mode))),
+        "V_mean": float(np.mean(V)),
+        "V_std": float(np.std(V)),
     }
 
 

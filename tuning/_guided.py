@@ -55,14 +55,19 @@ class GuidedSearch:
     decay: float = 0.9  # of the running mean of g^2
     use_gradient: bool = True  # False: the ablation (plain random search)
     seed: int = 0
+    memory: int = 0  # > 0: the line along the L-BFGS direction of this many pairs (_line)
     label = "guided search"
 
     @property
     def name(self) -> str:
-        return "guided" if self.use_gradient else "guided-no-gradient"
+        if not self.use_gradient:
+            return "guided-no-gradient"
+        return "quasi-newton" if self.memory else "guided"
 
     def __post_init__(self):
         _check_method(self, popsize=1, positive=("step", "shrink", "eta", "decay"))
+        if isinstance(self.memory, bool) or not isinstance(self.memory, int) or self.memory < 0:
+            raise ValueError(f"GuidedSearch.memory = {self.memory!r}; allowed: an integer >= 0")
         if not isinstance(self.n_line, int) or not 0 <= self.n_line <= self.popsize:
             raise ValueError(
                 f"GuidedSearch.n_line = {self.n_line!r}; allowed: an integer in [0, popsize]"
@@ -82,7 +87,7 @@ class GuidedSearch:
 
     def prepare(self, state: _Guided, objective, best_z: np.ndarray):
         """The exact J and gradient at ``best_z``: (state with the new direction, J)."""
-        line, value = _line.take_gradient(state.line, objective, best_z, self.decay)
+        line, value = _line.take_gradient(state.line, objective, best_z, self.decay, self.memory)
         return state._replace(line=line), value
 
     # -- ask / tell ------------------------------------------------------------------------------

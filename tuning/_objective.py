@@ -2,7 +2,9 @@
 
 Per scenario i: ``J_i = rmse_i + w * rmsv_i`` (eqs. (49), (50); w = 1 by default), plus, when
 ``rmsv_cap`` is set, ``cap_weight * max(0, rmsv_i - rmsv_cap)^2`` (a penalised form of
-"less RMSE at no more RMSV"). Over a batch the J_i are aggregated:
+"less RMSE at no more RMSV"), and ``chatter_weight * chatter_i`` (chatter_i the total
+variation of the control voltage per second, ``flexjax.Metrics.chatter_V_per_s``: a penalty
+on chattering, which J itself does not see; off by default). Over a batch the J_i are aggregated:
 
 - ``"mean"``: the mean;
 - ``"smoothmax"``: ``tau * log(mean(exp(J_i / tau)))``, between the mean (tau -> inf) and the
@@ -47,6 +49,7 @@ import numpy as np
 
 import flexjax as fj
 
+from . import _cost
 from ._space import Space
 
 AGGREGATIONS = ("mean", "smoothmax", "cvar")
@@ -59,7 +62,16 @@ MODES = ("forward", "reverse")
 # contact detection 0.02 N.
 SMOOTHING = dict(friction_width=0.5, contact_width=1e-3, detection_width=0.02, smooth_sat=True)
 
-METRIC_NAMES = ("rmse", "rmsv_V", "e_p_deg", "e_f_N", "f_steady_N", "u_max_V", "t_contact_s")
+METRIC_NAMES = (
+    "rmse",
+    "rmsv_V",
+    "e_p_deg",
+    "e_f_N",
+    "f_steady_N",
+    "u_max_V",
+    "t_contact_s",
+    "chatter_V_per_s",
+)
 
 
 def smoothed(config: fj.Config) -> fj.Config:
@@ -105,6 +117,9 @@ class Objective:
         rmsv_cap: if set (V), add ``cap_weight * max(0, rmsv - rmsv_cap)^2`` per scenario.
         cap_weight: weight of that penalty (1/V^2).
         mode: "forward" (jax.jacfwd) or "reverse" (jax.grad) gradients.
+        chatter_weight: weight (s) of the chattering penalty ``chatter_V_per_s`` per scenario.
+        gradient_price: simulations one gradient is charged (None: the cost model's
+            :func:`tuning.gradient_sims`; :func:`tuning.priced` measures it on this machine).
     """
 
     space: Space
@@ -118,18 +133,25 @@ class Objective:
     rmsv_cap: float | None = None
     cap_weight: float = 1000.0
     mode: str = "forward"
+    chatter_weight: float = 0.0
+    gradient_price: int | None = None
 
     def __post_init__(self):
         if self.aggregation not in AGGREGATIONS:
             raise ValueError(f"aggregation {self.aggregation!r}; allowed: {list(AGGREGATIONS)}")
         if self.mode not in MODES:
             raise ValueError(f"mode {self.mode!r}; allowed: {list(MODES)}")
-        for name in ("weight", "tau", "penalty", "cap_weight"):
+        for name in ("weight", "tau", "penalty", "cap_weight", "chatter_weight"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0) or (name == "tau" and value == 0):
                 raise ValueError(f"Objective.{name} = {value!r}; allowed: a finite value > 0")
         if not 0 < self.alpha <= 1:
             raise ValueError(f"Objective.alpha = {self.alpha!r}; allowed: 0 < alpha <= 1")
+        price = self.gradient_price
+        if price is not None and (isinstance(price, bool) or int(price) != price or price < 1):
+            raise ValueError(
+                f"Objective.gradient_price = {price!r}; allowed: an integer >= 1 or None"
+            )
         if self.rmsv_cap is not None and not self.rmsv_cap > 0:
             raise ValueError(f"Objective.rmsv_cap = {self.rmsv_cap!r}; allowed: > 0 or None")
         if _batched(self.params):
@@ -157,6 +179,8 @@ class Objective:
         cost = m.rmse + self.weight * m.rmsv_V
         if self.rmsv_cap is not None:
             cost = cost + self.cap_weight * jnp.maximum(m.rmsv_V - self.rmsv_cap, 0.0) ** 2
+        if self.chatter_weight:
+            cost = cost + self.chatter_weight * m.chatter_V_per_s
         return cost
 
     def _per_scenario(self, fn, z, params):
@@ -255,6 +279,7 @@ class Objective:
             self.rmsv_cap,
             self.cap_weight,
             self.mode,
+            self.chatter_weight,
         )
 
     @functools.cached_property
@@ -264,6 +289,14 @@ class Objective:
         are shared by every objective with the same :meth:`static_key` (e.g. a training and a
         held-out batch of the same size compile once); ``jitted.traces`` counts traces."""
         return BoundJitted(_shared_jitted(self), self.params)
+
+    @property
+    def gradient_sims(self) -> int:
+        """Simulations one gradient of J is charged: ``gradient_price`` if set, else the
+        cost model's (:func:`tuning.gradient_sims`)."""
+        if self.gradient_price is not None:
+            return int(self.gradient_price)
+        return _cost.gradient_sims(self.mode, self.n_scenarios, self.space.dim)
 
     @property
     def sims_per_value(self) -> int:

@@ -35,7 +35,7 @@ import optax
 import flexjax as fj
 
 from ._checkpoint import RESTART, load_run, restore, run_fingerprint, save_checkpoint
-from ._cost import gradient_sims, value_sims
+from ._cost import value_sims
 from ._objective import Objective, summary
 
 OPTIMIZERS = ("adam", "lbfgs")
@@ -181,7 +181,7 @@ class _AdamStep:
         self.settings = settings
         self.transform = transform = settings.optimizer_transform()
         self.objective = objective
-        self.grad_sims = gradient_sims(objective.mode, objective.n_scenarios, objective.space.dim)
+        self.grad_sims = objective.gradient_sims
         self.worst_cost = self.grad_sims  # the most one step may charge
         self._traces = 0
 
@@ -222,7 +222,7 @@ class _LbfgsStep:
     def __init__(self, objective: Objective, settings: Settings):
         self.transform = transform = settings.optimizer_transform()
         self.objective = objective
-        self.grad_sims = gradient_sims(objective.mode, objective.n_scenarios, objective.space.dim)
+        self.grad_sims = objective.gradient_sims
         self.value_sims = value_sims(objective.n_scenarios)
         self.worst_cost = self.grad_sims * (1 + settings.max_linesearch_steps) + self.value_sims
         self._traces = 0

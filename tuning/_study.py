@@ -35,12 +35,13 @@ import numpy as np
 import flexjax as fj
 
 from ._baselines import CMAES, RandomSearch, search
-from ._cost import choose_mode, gradient_sims
-from ._evaluate import evaluate, step_check
+from ._cost import choose_mode
+from ._evaluate import evaluate, friction_regime, series_of, step_check
 from ._gradient_cma import GradientCMAES
 from ._guided import GuidedSearch
 from ._objective import Objective
 from ._optimize import Settings, optimize
+from ._price import priced
 from ._scenarios import held_out_batch, training_batch
 from ._space import Space
 
@@ -48,9 +49,11 @@ PROBLEMS = ("nominal_pd_mu", "scheduled_pd_mu", "robust_pd_mu")
 SWEEP = tuple(f"scheduled_d{d}" for d in (6, 12, 24, 48, 96))
 DEFAULT_BUDGET = {"nominal_pd_mu": 1024, "scheduled_pd_mu": 1024, "robust_pd_mu": 4096}
 SWEEP_BUDGET = 1024
-METHODS = ("adam", "guided", "gradient-cma-es", "random", "cma-es")
+METHODS = ("adam", "guided", "quasi-newton", "gradient-cma-es", "random", "cma-es")
 STUDY_METHODS = ("adam", "gradient-cma-es", "random", "cma-es")  # the study's default
 USES_GRADIENT = {"adam": True, "guided": True, "gradient-cma-es": True, "random": False}
+USES_GRADIENT["quasi-newton"] = True
+QUASI_NEWTON_MEMORY = 10  # pairs of the quasi-Newton line (GuidedSearch.memory)
 USES_GRADIENT["cma-es"] = False
 TUNING_CONFIG = fj.Config(fractional="soe")  # exact switches, full memory
 REPORT_CONFIG = fj.Config(fractional="gl")  # the direct GL sums, full memory
@@ -59,6 +62,10 @@ REPORT_CONFIG = fj.Config(fractional="gl")  # the direct GL sums, full memory
 # on which the tip bounces, and its tuned sets moved J by up to 4.4e-4 from K = 1 to 2
 # (4.7e-5 from 2 to 4; flexjax convergence).
 PLANT_SUBSTEPS = {"robust_pd_mu": 2}
+# A tuned set "chatters" when the total variation of its voltage per second exceeds this
+# multiple of Table II's on the same scenarios (Table II: 0.23 V/s on the nominal scenario; a
+# smooth tuned transient adds a little, a command switching at high frequency adds V/s).
+CHATTER_FLAG = 2.0
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -115,9 +122,23 @@ def problem(name: str, budget: int | None = None) -> Problem:
     return Problem(name, space, objective, int(budget or default), held_out)
 
 
+def with_objective(prob: Problem, **changes) -> Problem:
+    """``prob`` with its objective's fields changed (e.g. ``chatter_weight=1e-3``)."""
+    return dataclasses.replace(prob, objective=prob.objective.replace(**changes))
+
+
+def priced_problem(prob: Problem, cache=True) -> tuple[Problem, dict]:
+    """``prob`` with its gradient's price measured on this machine (:func:`tuning.priced`,
+    cached per machine), and the price's record."""
+    objective, record = priced(prob.objective, prob.z0, cache=cache)
+    return dataclasses.replace(prob, objective=objective), record
+
+
 def _method(name: str, seed: int):
     if name == "guided":
         return GuidedSearch(seed=seed)
+    if name == "quasi-newton":
+        return GuidedSearch(seed=seed, memory=QUASI_NEWTON_MEMORY)
     if name == "gradient-cma-es":
         return GradientCMAES(seed=seed)
     if name == "random":
@@ -145,7 +166,7 @@ def run_method(prob: Problem, method: str, seed: int, budget: int | None = None)
     budget = prob.budget if budget is None else int(budget)
     start = time.perf_counter()
     if method == "adam":
-        per = gradient_sims(prob.objective.mode, prob.objective.n_scenarios, prob.dimension)
+        per = prob.objective.gradient_sims
         settings = Settings(iters=max(budget // per, 1), patience=None, budget=budget)
         result = optimize(prob.objective, prob.z0, settings, progress=False)
         z, sims, trace = result.z, result.n_sims, _trace_of_optimize(result)
@@ -163,6 +184,7 @@ def run_method(prob: Problem, method: str, seed: int, budget: int | None = None)
         "J": report["J"],
         "rmse": report["rmse"],
         "rmsv_V": report["rmsv_V"],
+        "chatter_V_per_s": report["chatter_V_per_s"],
         "sims": int(sims),
         "wall_s": wall,
         "J_tuning": float(trace[-1][2]) if trace else math.nan,
@@ -170,6 +192,9 @@ def run_method(prob: Problem, method: str, seed: int, budget: int | None = None)
         "gains": prob.space.values_float(z),
         **extra,
     }
+    if prob.held_out is None:
+        series = series_of(prob.space, z, params, REPORT_CONFIG.replace(substeps=substeps))
+        run["regime"] = friction_regime(series, REPORT_CONFIG.dt)
     steps = step_check(prob.space, z, params, prob.objective.config)
     run["step_check"] = {k: v for k, v in steps.items() if k != "J"}
     try:
@@ -181,6 +206,16 @@ def run_method(prob: Problem, method: str, seed: int, budget: int | None = None)
         held = evaluate(prob.space, z, prob.held_out, REPORT_CONFIG.replace(substeps=substeps))
         run["held_out"] = {"J_mean": held["J"], "J_worst": held["J_worst"], "n": held["n"]}
     return run
+
+
+def table_ii(prob: Problem) -> dict:
+    """J, RMSE, RMSV and the chattering measure of the start (Table II) on ``prob``'s
+    scenarios (the reference every tuned set's chattering is flagged against)."""
+    params = prob.objective.params
+    config = REPORT_CONFIG.replace(substeps=prob.objective.config.substeps)
+    report = evaluate(prob.space, prob.z0, params, config)
+    keys = ("J", "rmse", "rmsv_V", "chatter_V_per_s")
+    return {k: report[k] for k in keys}
 
 
 def best_at(trace: list, wall_s: float) -> float:
@@ -209,4 +244,11 @@ def summarize_problem(entry: dict) -> dict:
             "median_tuning_J_at_equal_wall": float(np.median(at_equal)),
             "median_wall_s": float(np.median([r["wall_s"] for r in m["runs"]])),
         }
+        chatter = [r["chatter_V_per_s"] for r in m["runs"] if "chatter_V_per_s" in r]
+        if chatter:
+            limit = CHATTER_FLAG * entry.get("table_ii", {}).get("chatter_V_per_s", math.inf)
+            out["methods"][name].update(
+                median_chatter_V_per_s=float(np.median(chatter)),
+                n_chattering=int(sum(c > limit for c in chatter)),
+            )
     return out

@@ -1,0 +1,150 @@
+"""A gradient's price in simulations, measured on the machine that tunes, cached per machine.
+
+The budget unit is one simulation of a batched population (16 members x n scenarios in one
+call: what CMA-ES and random search pay). A gradient of J is charged
+
+    price = ceil(t_gradient / t_simulation),
+
+both timed here through the objective's own compiled calls (``objective.jitted``: the calls
+the tuners make), compile excluded, best of ``repeats``. The fixed cost model of
+``tuning/_cost.py`` was measured once on one machine and on the paper integration; on another
+machine or another plant its charge and the real wall clock part (a gradient CMA-ES charged
+1,001 simulations took twice CMA-ES's 1,024 on a 2-core AMD EPYC). :func:`priced` measures
+once per machine and problem shape and caches the result in a JSON file (default
+``~/.cache/flexjax/gradient_prices.json``, or ``$FLEXJAX_CACHE_DIR``), so every later run on
+the same machine is charged the same price and stays deterministic. The key holds the CPU
+model, the core count, the JAX version and backend, the simulation's config, d, n and the
+gradient mode; the gains and scenarios do not change the price and are not in it.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import os
+import platform
+import time
+from pathlib import Path
+
+import jax
+import numpy as np
+
+import flexjax as fj
+
+POPSIZE = 16  # members of the population that defines one simulation's time
+PRICES_FILE = "gradient_prices.json"
+
+
+def cache_path() -> Path:
+    """The cache file: ``$FLEXJAX_CACHE_DIR/gradient_prices.json`` or under ~/.cache/flexjax."""
+    root = os.environ.get("FLEXJAX_CACHE_DIR") or Path.home() / ".cache" / "flexjax"
+    return Path(root) / PRICES_FILE
+
+
+def _cores() -> int:
+    if hasattr(os, "sched_getaffinity"):
+        return len(os.sched_getaffinity(0))
+    return os.cpu_count() or 1
+
+
+def machine() -> dict:
+    """What the price depends on beside the problem: CPU model, cores, JAX, backend."""
+    model = platform.processor() or platform.machine()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                model = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return {
+        "cpu": model,
+        "cores": _cores(),
+        "jax": jax.__version__,
+        "backend": jax.default_backend(),
+    }
+
+
+def price_key(objective) -> str:
+    """The cache key of ``objective``'s price on this machine (a hex digest)."""
+    shape = {
+        "machine": machine(),
+        "config": fj.config_to_dict(objective.config),
+        "dim": objective.space.dim,
+        "n_scenarios": objective.n_scenarios,
+        "mode": objective.mode,
+        "popsize": POPSIZE,
+    }
+    text = json.dumps(shape, sort_keys=True, default=str)
+    return hashlib.sha256(text.encode()).hexdigest()[:20]
+
+
+def _seconds(fn, arg) -> float:
+    start = time.perf_counter()
+    jax.block_until_ready(fn(arg))
+    return time.perf_counter() - start
+
+
+def measure_price(objective, z, repeats: int = 5) -> dict:
+    """Time a population of :data:`POPSIZE` and one gradient at ``z`` through the objective's
+    compiled calls, alternately (so that other load on the machine meets both), best of
+    ``repeats`` each: ``{"simulation_s", "gradient_s", "sims"}`` (compile excluded)."""
+    z = np.asarray(z, dtype=np.float64)
+    Z = np.repeat(z[None], POPSIZE, axis=0)
+    calls = ((objective.jitted.population, Z), (objective.jitted.value_and_grad, z))
+    for fn, arg in calls:
+        jax.block_until_ready(fn(arg))  # compile and warm
+    times = [[_seconds(fn, arg) for fn, arg in calls] for _ in range(repeats)]
+    population, gradient = np.min(np.array(times), axis=0)
+    unit = float(population) / (POPSIZE * objective.n_scenarios)
+    gradient = float(gradient)
+    sims = max(math.ceil(gradient / unit), 1)
+    return {"simulation_s": unit, "gradient_s": gradient, "sims": sims}
+
+
+def _read(path: Path) -> dict:
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError):
+        return {}
+    return data if isinstance(data, dict) else {}
+
+
+def _cache_file(cache) -> Path | None:
+    return cache_path() if cache is True else (Path(cache) if cache else None)
+
+
+def _usable(stored) -> bool:
+    return isinstance(stored, dict) and isinstance(stored.get("sims"), int) and stored["sims"] >= 1
+
+
+def cached_price(objective, *, cache: bool | str | os.PathLike = True) -> dict | None:
+    """The price this machine measured for ``objective``'s problem shape, or None (no
+    simulation either way: what a resumed run checks its checkpoints with)."""
+    path = _cache_file(cache)
+    stored = _read(path).get(price_key(objective)) if path else None
+    return {**stored, "cached": True, "cache": str(path)} if _usable(stored) else None
+
+
+def priced(objective, z, *, cache: bool | str | os.PathLike = True, repeats: int = 5):
+    """``objective`` with ``gradient_price`` measured on this machine (:func:`measure_price`),
+    read from the cache when this machine has measured this problem shape before.
+
+    Returns ``(objective, record)``; ``record`` holds the price, its times, whether it came
+    from the cache and the cache file. ``cache=False`` measures without reading or writing;
+    a path names another cache file."""
+    path = _cache_file(cache)
+    key = price_key(objective)
+    stored = _read(path).get(key) if path else None
+    if _usable(stored):
+        record = {**stored, "cached": True}
+    else:
+        record = {**measure_price(objective, z, repeats), "machine": machine(), "cached": False}
+        if path:
+            data = _read(path)
+            data[key] = {k: v for k, v in record.items() if k != "cached"}
+            path.parent.mkdir(parents=True, exist_ok=True)
+            fj.write_json_atomic(path, data)
+    record["cache"] = str(path) if path else None
+    return objective.replace(gradient_price=int(record["sims"])), record
