@@ -3,14 +3,18 @@ simulation budget: ``flexjax tune [--mode nominal|robust] [--method ...] ...``.
 
 Every method starts from Table II and searches the same bounded space (tuning.Space: the
 Lyapunov conditions of (46) and dp/dsigma * T <= 0.5 hold by construction). ``--method``
-(default ``gradient-cma-es``, the winner of ``flexjax tune-study``: CMA-ES with a line search
-along the exact gradient injected into every population; ``guided``; ``gradient``: Adam or
-L-BFGS) runs first with ``--budget`` simulations (tuning/_cost.py: a gradient is charged its
-measured wall clock); CMA-ES and random search get the same budget (with ``--method
-gradient``: what it spent). Tuning uses full memory in O(1) per step (``fractional="soe"``;
-``--history N`` for a GL history) and, with ``--smoothing``, the smoothed model; every
-reported number is on the exact model with full memory (the direct GL sums). Robust mode
-tunes on a seeded training batch and reports a disjoint held-out batch.
+(default ``quasi-newton``, the lowest median J of ``flexjax tune-study`` on the converged
+plant, nominal and scheduled: greedy random search whose populations hold a batched line
+search along the L-BFGS direction of the exact gradient; ``gradient-cma-es``: CMA-ES with the
+gradient's line injected; ``guided``: the line along the RMSprop-scaled gradient;
+``gradient``: Adam or L-BFGS) runs first with ``--budget`` simulations (a gradient is charged
+its wall clock, measured on this machine at the start and cached: ``--price``,
+tuning/_price.py); CMA-ES and random search get the same budget (with ``--method gradient``:
+what it spent). Tuning uses full memory in O(1) per step (``fractional="soe"``; ``--history
+N`` for a GL history) and, with ``--smoothing``, the smoothed model; every reported number is
+on the exact model with full memory (the direct GL sums), the chattering measure of u beside
+J (``--chatter-weight`` adds it to J). Robust mode tunes on a seeded training batch and
+reports a disjoint held-out batch.
 
 Writes into ``--out-dir``: ``tune.json`` (the results), ``history_<method>.csv/.json``,
 ``convergence.png`` (best J against simulations, all three methods), ``transients.png``
@@ -275,9 +279,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )  # fmt: skip
     parser.add_argument(
         "--method", default=d.method, choices=METHODS,
-        help=f"tuning method (default {d.method}: CMA-ES with a line search along the exact "
-        "gradient injected into every population, the winner of flexjax tune-study; guided: "
-        "random search + the gradient line; gradient: the plain gradient, --optimizer)",
+        help=f"tuning method (default {d.method}: random search + a batched line search along "
+        "the L-BFGS direction of the exact gradient, the lowest median J of flexjax tune-study; "
+        "gradient-cma-es: CMA-ES + the gradient line; guided: random search + the RMSprop-"
+        "scaled gradient line; gradient: the plain gradient, --optimizer)",
     )  # fmt: skip
     parser.add_argument(
         "--budget", type=options.count(16), default=None, metavar="SIMS",

@@ -48,8 +48,8 @@ def format_table(results: dict) -> str:
         f"{run['tuning_history_length'] or 'full'}; evaluated on the {run['evaluation']}",
         "J = RMSE + RMSV; e_p in deg, e_f in N, RMSE = e_p + e_f, RMSV in V",
         "",
-        f"{'':15} {'nominal scenario':^39} | {f'held-out ({n_held}): mean / worst':^41} |",
-        f"{'method':15} {'J':>7} {'RMSE':>7} {'RMSV':>7} {'e_p':>7} {'e_f':>7} | "
+        f"{'':19} {'nominal scenario':^39} | {f'held-out ({n_held}): mean / worst':^41} |",
+        f"{'method':19} {'J':>7} {'RMSE':>7} {'RMSV':>7} {'e_p':>7} {'e_f':>7} | "
         f"{'J':>13} {'RMSE':>13} {'RMSV':>13} | {'div':>3} {'reg':>4} "
         f"{'dJ(h/2)':>7} {'J(T/2)':>7} {'chat':>5} {'sims':>6} {'wall':>6}",
     ]
@@ -58,7 +58,7 @@ def format_table(results: dict) -> str:
         r, h, s = results[m], results["held_out"][m], results["step_check"][m]
         wall = results["wall_s"].get(m)
         lines.append(
-            f"{text[m]:15} {_f(r['J'])} {_f(r['rmse'])} {_f(r['rmsv_V'])} "
+            f"{text[m]:19} {_f(r['J'])} {_f(r['rmse'])} {_f(r['rmsv_V'])} "
             f"{_f(r['e_p_deg'])} {_f(r['e_f_N'])} | "
             f"{_f(h['J'], 6, 3)}/{_f(h['J_worst'], 6, 3)} "
             f"{_f(h['rmse'], 6, 3)}/{_f(h['rmse_worst'], 6, 3)} "

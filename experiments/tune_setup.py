@@ -23,7 +23,7 @@ import tuning as tu
 
 from . import options
 
-METHODS = ("gradient-cma-es", "guided", "quasi-newton", "gradient")  # the first is the default
+METHODS = ("quasi-newton", "gradient-cma-es", "guided", "gradient")  # the first is the default
 DEFAULT_METHOD = METHODS[0]  # the tuning study's winner (docs/tuning.md)
 METHOD_TEXT = {
     "gradient-cma-es": "gradient CMA-ES",

@@ -1,5 +1,5 @@
 """``flexjax tune --surface all``: the method of ``flexjax tune`` (``--method``, default the
-gradient CMA-ES) tunes each of the four sliding surfaces with the same settings, and Table III
+quasi-Newton search) tunes each of the four sliding surfaces with the same settings, and Table III
 is printed with, per surface, the metrics of Table II's gains, of the tuned gains and the
 paper's numbers side by side (nominal scenario, exact model, full memory).
 

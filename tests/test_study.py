@@ -296,3 +296,27 @@ def test_quasi_newton_keeps_only_pairs_with_curvature_and_resumes(short, tmp_pat
     _same(again, whole)
     with pytest.raises(ValueError, match="memory = -1"):
         tu.GuidedSearch(memory=-1)
+
+
+def test_reference_runs_are_all_kept_in_j_star():
+    """A study resumed with more methods keeps every earlier reference run: J* is the best of
+    all runs and all reference runs (an earlier file's single ``reference`` included)."""
+    import argparse
+
+    from experiments.tune_study import _reference
+
+    def run(J):
+        return {"J": J}
+
+    entry = {
+        "methods": {"a": {"runs": [run(1.50), run(1.52)]}, "b": {"runs": [run(1.49), run(1.51)]}},
+        "reference": {"method": "a", "sims_budget": 100, "J": 1.40},
+        "references": [{"method": "b", "sims_budget": 100, "J": 1.45}],
+    }
+    args = argparse.Namespace(reference_factor=0, no_progress=True)
+    prob = argparse.Namespace(budget=100, name="p")
+    _reference(entry, prob, args, 0.0)
+    assert [r["method"] for r in entry["references"]] == ["b", "a"]
+    assert entry["reference_J"] == 1.40 and entry["reference"]["J"] == 1.40
+    _reference(entry, prob, args, 0.0)  # idempotent
+    assert len(entry["references"]) == 2

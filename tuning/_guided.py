@@ -56,7 +56,10 @@ class GuidedSearch:
     use_gradient: bool = True  # False: the ablation (plain random search)
     seed: int = 0
     memory: int = 0  # > 0: the line along the L-BFGS direction of this many pairs (_line)
-    label = "guided search"
+
+    @property
+    def label(self) -> str:
+        return "quasi-Newton search" if self.memory and self.use_gradient else "guided search"
 
     @property
     def name(self) -> str:
