@@ -50,7 +50,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--methods",
         nargs="+",
         default=list(tu.STUDY_METHODS),
-        help=f"methods (default {' '.join(tu.STUDY_METHODS)}; also: guided)",
+        help=f"methods (default {' '.join(tu.STUDY_METHODS)}; also: gradient-cma-es, guided)",
     )
     parser.add_argument(
         "--budget-scale",
