@@ -13,7 +13,7 @@ from .style import STYLE, save_figure
 FLOOR = 1e-5  # J - J* below this is drawn at it (log axis)
 COLORS = {
     "adam": "tab:gray", "guided": "tab:orange", "gradient-cma-es": "tab:red",
-    "random": "tab:blue", "cma-es": "tab:green",
+    "random": "tab:blue", "cma-es": "tab:green", "quasi-newton": "tab:purple",
 }  # fmt: skip
 
 
@@ -60,14 +60,15 @@ def format_summary(data: dict) -> str:
 
 
 def _curves(runs: list, grid: np.ndarray, axis: int) -> np.ndarray:
-    """best J of every run on ``grid`` (axis 0: simulations, 1: seconds), (runs, grid)."""
-    out = np.full((len(runs), grid.size), np.nan)
+    """best J of every run on ``grid`` (axis 0: simulations, 1: seconds), (runs, grid); +inf
+    before a run's first point (no J yet)."""
+    out = np.full((len(runs), grid.size), np.inf)
     for i, run in enumerate(runs):
         trace = np.asarray(run["trace"], float)
         if trace.size == 0:
             continue
         idx = np.searchsorted(trace[:, axis], grid, side="right") - 1
-        out[i] = np.where(idx >= 0, trace[np.clip(idx, 0, None), 2], np.nan)
+        out[i] = np.where(idx >= 0, trace[np.clip(idx, 0, None), 2], np.inf)
     return out
 
 
@@ -88,12 +89,16 @@ def plot_problem(entry: dict, name: str, out: Path) -> Path:
                 end = max(r[key] for r in runs)
                 grid = np.linspace(0.0, end, 200)
                 regret = np.maximum(_curves(runs, grid, axis) - star, FLOOR)
-                ok = np.isfinite(regret).all(axis=0)
-                med = np.median(regret[:, ok], axis=0)
-                ax.plot(grid[ok], med, style, color=color, label=method)
+                # the median over seeds (defined once most seeds have a point: a seed that
+                # compiled first starts late), the band over the seeds that have one
+                med = np.median(regret, axis=0)
+                ok = np.isfinite(med)
+                finite = np.where(np.isfinite(regret), regret, np.nan)
+                ax.plot(grid[ok], med[ok], style, color=color, label=method)
                 ax.fill_between(
-                    grid[ok], regret[:, ok].min(0), regret[:, ok].max(0), color=color, alpha=0.15
-                )
+                    grid[ok], np.nanmin(finite[:, ok], axis=0), np.nanmax(finite[:, ok], axis=0),
+                    color=color, alpha=0.15,
+                )  # fmt: skip
         axes[0].set(xlabel="wall clock (s)", ylabel="best J - J*", yscale="log")
         axes[1].set(xlabel="simulations")
         axes[0].set_title(f"{name}, d = {entry['dimension']}", loc="left")
