@@ -135,16 +135,13 @@ def priced(objective, z, *, cache: bool | str | os.PathLike = True, repeats: int
     from the cache and the cache file. ``cache=False`` measures without reading or writing;
     a path names another cache file."""
     path = _cache_file(cache)
-    key = price_key(objective)
-    stored = _read(path).get(key) if path else None
-    if _usable(stored):
-        record = {**stored, "cached": True}
-    else:
-        record = {**measure_price(objective, z, repeats), "machine": machine(), "cached": False}
+    record = cached_price(objective, cache=path) if path else None
+    if record is None:
+        record = {**measure_price(objective, z, repeats), "machine": machine()}
         if path:
             data = _read(path)
-            data[key] = {k: v for k, v in record.items() if k != "cached"}
+            data[price_key(objective)] = record
             path.parent.mkdir(parents=True, exist_ok=True)
             fj.write_json_atomic(path, data)
-    record["cache"] = str(path) if path else None
+        record = {**record, "cached": False, "cache": str(path) if path else None}
     return objective.replace(gradient_price=int(record["sims"])), record
