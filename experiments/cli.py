@@ -109,11 +109,18 @@ def main(argv: Sequence[str] | None = None) -> int:
         return exc.code if isinstance(exc.code, int) else 0
     args.argv = argv
     prefix = f"{PROG} {args.command}: error: "
+    import flexjax as fj
+
+    fj.use_compilation_cache()  # a second run on this machine loads what the first compiled
     try:
         code = load(args.command).run(args)
     except (ValueError, OSError) as exc:
         print(prefix + error_line(exc).replace(prefix, ""), file=sys.stderr)
         return 2
+    except KeyboardInterrupt:  # Ctrl-C: what was saved stays (checkpoints are atomic)
+        print(f"{PROG} {args.command}: interrupted (Ctrl-C); the files it wrote are complete",
+              file=sys.stderr)  # fmt: skip
+        return 130
     return 0 if code is None else int(code)
 
 

@@ -32,8 +32,14 @@ def run(args: argparse.Namespace) -> None:
     params, path = options.loaded_params(args)
     rows = run_table3(params, surfaces=args.surfaces, **options.run_options(args))
     rows = {surface: {**row, **options.params_record(path)} for surface, row in rows.items()}
+    config = options.make_config(SURFACES[0], **options.run_options(args))
+    setting = paper_setting(config)
     title = describe(not args.no_observer, args.history, args.dtype, params_file=path)
+    if setting:
+        title = title.replace(": ours beside the paper", f": NOT the paper's setting ({setting})")
     print(format_table3(rows, title=title))
+    for row in rows.values():  # what each row was run at
+        row.update(horizon_s=config.horizon, dt_s=config.dt, paper_setting=not setting)
     if args.json is not None:
         write_table3(args.json, rows)
         print(f"wrote {args.json}")
@@ -82,6 +88,16 @@ def format_table3(rows: dict[str, dict], *, title: str | None = None) -> str:
         "numbers); ours is lower by construction.",
     ]
     return "\n".join(lines)
+
+
+def paper_setting(config: fj.Config) -> str:
+    """How ``config``'s time setting differs from the paper's Table III (10 s at T = 1 ms,
+    the default windows); "" where it does not."""
+    paper = fj.Config(surface=config.surface)
+    fields = ("horizon", "dt", "t_c", "t_p", "t_steady")
+    diff = [f"{k} {getattr(config, k):g} s, the paper's {getattr(paper, k):g} s" for k in fields
+            if getattr(config, k) != getattr(paper, k)]  # fmt: skip
+    return "; ".join(diff)
 
 
 def write_table3(path, rows: dict[str, dict]) -> None:

@@ -34,7 +34,6 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -42,7 +41,7 @@ import numpy as np
 import flexjax as fj
 import tuning as tu
 
-from . import options, tune_surfaces
+from . import options, tune_setup, tune_surfaces
 from .common import RESULTS_DIR, enable_x64
 from .tune_report import format_table, plot_convergence, plot_transients
 from .tune_setup import (
@@ -118,6 +117,7 @@ class Options:
                 continue
             if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < low:
                 raise ValueError(f"{option} {value!r}; allowed: a whole number >= {low}")
+        tune_surfaces.check_extras(self.surface, self.extras)
 
     def tuning_history(self) -> int | None:
         return self.history
@@ -151,7 +151,10 @@ def run_tune(opts: Options) -> dict:
     check_directory(directory)
     base = fj.preset("paper")
     exact_config, config = configs(opts.surface, opts.tuning_history(), opts.smoothing)
-    space = tu.Space.create(extras=opts.extras, dt=config.dt, tie_L=not opts.split_L)
+    space = tu.Space.create(
+        tune_surfaces.TUNABLES.get(opts.surface, tu.DEFAULT_NAMES), extras=opts.extras,
+        dt=config.dt, tie_L=not opts.split_L,
+    )  # fmt: skip
     objective = objective_of(opts, space, base, config)
     z0 = space.from_params(base)
     price = {"sims": objective.gradient_sims, "source": "model"}
@@ -159,9 +162,14 @@ def run_tune(opts: Options) -> dict:
     if known:  # checkpoints are checked with the price they were charged, before any run
         objective = objective.replace(gradient_price=known["sims"])
     cmaes = tu.CMAES(popsize=opts.popsize, seed=opts.seed)
-    if opts.resume:
+    if opts.resume:  # every checkpoint checked (method, settings, budget) before any run
+        searching = opts.method != "gradient"  # else CMA-ES's budget is the gradient's spend
         for name, method in (("tuned", method_of(opts, objective)), ("cmaes", cmaes)):
-            tu.check_checkpoint(directory / CHECKPOINTS[name], objective, z0, method)
+            budget = opts.budget if searching else None
+            tu.check_checkpoint(directory / CHECKPOINTS[name], objective, z0, method, budget=budget)
+    if opts.method != "gradient":  # every search's budget pays for its first population
+        for method in (method_of(opts, objective), cmaes):
+            tu.check_budget(objective, z0, opts.budget, method)
     if opts.price == "measured":
         objective, price = tu.priced(objective, z0)
         price["source"] = "measured"
@@ -169,21 +177,28 @@ def run_tune(opts: Options) -> dict:
     directory.mkdir(parents=True, exist_ok=True)
     start_from = dict(resume=opts.resume, progress=opts.progress)
 
-    tuned = run_method(opts, objective, z0, directory / CHECKPOINTS["tuned"], f"tune {opts.method}")
-    wall = {"tuned": tuned.wall_s}  # summed over resumed runs
-    _history_files(directory, "tuned", tuned.history)
-    budget = tuned.n_sims if isinstance(settings, tu.Settings) else opts.budget
-
-    cma = tu.search(
-        objective, z0, budget, cmaes, checkpoint=directory / CHECKPOINTS["cmaes"], **start_from
-    )
-    wall["cmaes"] = cma.wall_s
-    _history_files(directory, "cmaes", cma.history)
-    start = time.perf_counter()
-    method = tu.RandomSearch(popsize=opts.popsize, seed=opts.seed)
-    rnd = tu.search(objective, z0, budget, method, progress=opts.progress)
-    wall["random"] = time.perf_counter() - start
-    _history_files(directory, "random", rnd.history)
+    random_search = tu.RandomSearch(popsize=opts.popsize, seed=opts.seed)
+    searches = [cmaes, random_search]
+    paths = [directory / CHECKPOINTS["cmaes"], None]  # random search is cheap to redo
+    if isinstance(settings, tu.Settings):  # the plain gradient first: the others get its spend
+        tuned = run_method(
+            opts, objective, z0, directory / CHECKPOINTS["tuned"], f"tune {opts.method}"
+        )
+        budget = tuned.n_sims
+    else:  # the three searches side by side, one batched call per round
+        searches.insert(0, settings)
+        paths.insert(0, directory / CHECKPOINTS["tuned"])
+        budget = opts.budget
+    found = tu.search_lockstep(
+        objective, z0, budget, searches, checkpoints=paths,
+        label=" + ".join(m.name for m in searches), **start_from,
+    )  # fmt: skip
+    if not isinstance(settings, tu.Settings):
+        tuned = tune_setup.tuned_of(found[0], settings, objective, opts.method)
+    cma, rnd = found[-2:]
+    wall = {"tuned": tuned.wall_s, "cmaes": cma.wall_s, "random": rnd.wall_s}
+    for name, result in (("tuned", tuned), ("cmaes", cma), ("random", rnd)):
+        _history_files(directory, name, result.history)
 
     points = {"paper": z0, "tuned": tuned.z, "cmaes": cma.z, "random": rnd.z}
     tuning_J = {
@@ -196,6 +211,7 @@ def run_tune(opts: Options) -> dict:
     held = tu.held_out_batch(base, opts.n_held_out, ranges=ranges)
     results = {"run": _run_record(opts, config, exact_config, objective, settings=settings)}
     results["run"]["gradient_price"] = price
+    results["run"]["lockstep"] = [m.name for m in searches]  # one stream, one clock
     results["held_out"] = {}
     results["step_check"] = {}
     for method, z in points.items():

@@ -84,11 +84,17 @@ def run_method(opts, objective: tu.Objective, z0, checkpoint: Path, label: str) 
         return Tuned(r.z, r.J, r.n_sims, r.history, r.wall_s, r.n_iters, r.n_iters, r.stopped,
                      opts.method)  # fmt: skip
     r = tu.search(objective, z0, opts.budget, method, **start)
+    return tuned_of(r, method, objective, opts.method)
+
+
+def tuned_of(r: tu.SearchResult, method, objective: tu.Objective, name: str) -> Tuned:
+    """The ``Tuned`` of a search run ``r`` of ``method`` (its gradients: what it spent
+    beyond its populations, over the gradient's price)."""
     grads = (r.n_sims - len(r.history) * method.popsize * objective.n_scenarios) // max(
         objective.gradient_sims, 1
     )
     return Tuned(r.z, r.J, r.n_sims, r.history, r.wall_s, len(r.history), int(grads), "budget",
-                 opts.method)  # fmt: skip
+                 name)  # fmt: skip
 
 
 def objective_of(opts, space: tu.Space, base: fj.Params, config: fj.Config) -> tu.Objective:

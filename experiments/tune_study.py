@@ -72,10 +72,19 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     options.add_processes(parser)
 
 
+MAX_SEEDS = 1000  # a study's runs are ~10 s each: 1,000 seeds are already days of work
+
+
 def _check(args) -> list[str]:
     names = tu.problem_names(args.problems)
     if args.seeds < 1:
         raise ValueError(f"--seeds {args.seeds}; allowed: an integer >= 1")
+    if args.seeds > MAX_SEEDS:
+        runs = args.seeds * len(args.methods) * len(names)
+        raise ValueError(
+            f"--seeds {args.seeds}: {runs:.3g} runs of ~10 s each (~{runs * 10 / 86400:.3g} "
+            f"days on this machine); allowed: an integer from 1 to {MAX_SEEDS}"
+        )
     bad = [m for m in args.methods if m not in tu.METHODS]
     if bad:
         raise ValueError(f"--methods {bad}; allowed: {list(tu.METHODS)}")
@@ -98,9 +107,46 @@ def _load(path: Path, resume: bool) -> dict:
             f"--json {path}: cannot resume from it ({exc}); allowed: a study file written by "
             "flexjax tune-study, or no --resume"
         ) from None
-    if not isinstance(data, dict) or not isinstance(data.get("problems"), dict):
-        raise ValueError(f"--json {path}: not a tune-study file; allowed: one of its files")
+    problem = _malformed(data)
+    if problem:
+        raise ValueError(
+            f"--json {path}: not a tune-study file ({problem}); allowed: a file tune-study "
+            "wrote, or run without --resume to start over"
+        )
     return data
+
+
+def _malformed(data) -> str | None:
+    """What makes ``data`` not a study file (None: nothing): the structure the resume reads."""
+    if not isinstance(data, dict) or not isinstance(data.get("problems"), dict):
+        return "no 'problems' object"
+    for name, entry in data["problems"].items():
+        if not isinstance(entry, dict) or not isinstance(entry.get("methods", {}), dict):
+            return f"problem {name!r} has no 'methods' object"
+        for method, slot in entry.get("methods", {}).items():
+            runs = slot.get("runs") if isinstance(slot, dict) else None
+            if not isinstance(runs, list) or not all(
+                isinstance(r, dict) and isinstance(r.get("seed"), int) for r in runs
+            ):
+                return f"{name} {method}: 'runs' is not a list of runs with a 'seed'"
+    return None
+
+
+def _part_files(path: Path) -> list[Path]:
+    """The per-process part files of ``path`` (any process count) beside it."""
+    return sorted(path.parent.glob(f"{path.stem}.process*-of-*{path.suffix}"))
+
+
+def _check_seeds(data: dict, path: Path, seeds: int, methods) -> None:
+    """On resume: ``ValueError`` if the file holds seeds the run would not summarise."""
+    for name, entry in data["problems"].items():
+        for method in methods:
+            held = {r["seed"] for r in _runs_of(entry, method)}
+            if held and max(held) >= seeds:
+                raise ValueError(
+                    f"--seeds {seeds}: {path} holds seeds up to {max(held)} of {name} {method}; "
+                    f"allowed with --resume: --seeds >= {max(held) + 1}, or another --json"
+                )
 
 
 def _save(path: Path, data: dict) -> None:
@@ -148,6 +194,11 @@ def run(args) -> int:
     n_proc, rank, main = jax.process_count(), jax.process_index(), fj.is_main_process()
     part = Path(fj.process_checkpoint(path)) if n_proc > 1 else None  # this process's runs
     mine = _load(part, args.resume) if part else {"problems": {}}
+    # runs finished in the part files of an interrupted run (any process count) are reused
+    parts = [_load(f, True) for f in _part_files(path)] if args.resume else []
+    if args.resume:
+        for held in (data, mine, *parts):
+            _check_seeds(held, path, args.seeds, args.methods)
     data["run"] = {
         "command": "flexjax tune-study " + " ".join(sys.argv[2:]),
         "seeds": args.seeds,
@@ -192,6 +243,12 @@ def run(args) -> int:
         own = mine["problems"].setdefault(name, {**setting, "methods": {}})
         if any(own.get(key) != value for key, value in setting.items()):
             own.update(setting, methods={})
+        for other in parts:  # the same problem, budget, price and chatter weight
+            held = other["problems"].get(name, {})
+            if held and all(held.get(key) == value for key, value in setting.items()):
+                for method, slot in held.get("methods", {}).items():
+                    if method in args.methods:
+                        _merge(entry, method, slot["runs"], args.seeds)
         for index, (problem, method, seed) in enumerate(work):
             # run r of the study is process r % N's, whatever is already done
             if problem != name or index % n_proc != rank:
@@ -224,6 +281,9 @@ def run(args) -> int:
         fj.sync_processes("tune-study: written")
         part.unlink(missing_ok=True)
         return 0
+    for stale in _part_files(path):  # every run of them is in PATH now
+        if stale != part:
+            stale.unlink(missing_ok=True)
     if any(n in tu.SWEEP for n in data["problems"]):
         plot_sweep(data, path.with_name(f"{path.stem}_sweep.png"))
     data["run"]["wall_s"] = time.perf_counter() - start

@@ -46,6 +46,28 @@ TUNABLES = {
     "pd_mu": ("S_p", "S_d", "mu", "k_s", "k_st", "L"),
     "pi_lambda_d_mu": ("S_p", "S_d", "mu", "k_s", "k_st", "L", "S_i", "lam"),
 }
+# the tunables only some surfaces read (the others ignore them): which
+USED_BY = {
+    "mu": ("pd_mu", "pi_lambda_d_mu"),
+    "lam": ("pi_lambda_d_mu",),
+    "S_i": ("pid", "pi_lambda_d_mu"),
+}
+
+
+def check_extras(surface: str, extras) -> None:
+    """``ValueError`` naming the extras that ``surface`` (or, for ``all``, one of the
+    surfaces) does not use, and the surfaces that do."""
+    surfaces = list(TUNABLES) if surface == ALL else [surface]
+    for name in extras:
+        idle = [s for s in surfaces if name in USED_BY and s not in USED_BY[name]]
+        if idle:
+            users = ", ".join(USED_BY[name])
+            raise ValueError(
+                f"--extras {name}: the {idle[0]} surface does not use it (only {users} do); "
+                f"allowed: tunables every surface tuned reads"
+            )
+
+
 # Table III's metrics (key, column title) and the three gain sources beside each other.
 METRICS = (("e_p_deg", "e_p [deg]"), ("e_f_N", "e_f [N]"), ("rmse", "RMSE"), ("rmsv_V", "RMSV [V]"))
 SOURCES = ("table2", "tuned", "paper")

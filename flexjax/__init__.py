@@ -8,6 +8,8 @@ from ._batch import batch_size as batch_size
 from ._batch import compile_batch as compile_batch
 from ._batch import simulate_batch as simulate_batch
 from ._batch import simulate_vmap as simulate_vmap
+from ._compile import cache_root as cache_root
+from ._compile import use_compilation_cache as use_compilation_cache
 from ._config import Config as Config
 from ._devices import use_host_devices as use_host_devices
 from ._distributed import check_coordinator as check_coordinator

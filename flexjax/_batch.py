@@ -251,8 +251,17 @@ def simulate_batch(
         ``metrics.status`` says ok / saturated / diverged.
 
     Raises ``ValueError`` before any work for bad input, and when the estimated memory of a
-    chunk (and of the gathered results) exceeds the memory available.
+    chunk (and of the gathered results) exceeds the memory available. It runs compiled
+    chunks and returns NumPy arrays, so it cannot be traced: inside ``jax.grad``, ``jit`` or
+    ``vmap`` it raises ``ValueError`` pointing to :func:`simulate_vmap`.
     """
+    leaves = jax.tree.leaves(batch.params if isinstance(batch, Batch) else batch)
+    if any(isinstance(leaf, jax.core.Tracer) for leaf in leaves):
+        raise ValueError(
+            "simulate_batch was given traced parameters (inside jax.grad, jit or vmap): it runs "
+            "compiled chunks and returns NumPy arrays; allowed there: flexjax.simulate_vmap "
+            "(the same loop, traceable and differentiable)"
+        )
     params, config = _inputs(batch, config)
     axes, axes_key, size = batch_axes(params)
     devices = list(jax.local_devices() if devices is None else devices)

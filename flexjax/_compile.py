@@ -1,4 +1,4 @@
-"""Compiler options of the loop's executables.
+"""Compiler options of the loop's executables, and the persistent compilation cache.
 
 On a CPU with AVX-512, XLA's default vector width is 256 bits; asking for 512 makes every
 elementwise kernel of the batched step body handle 8 float64 scenarios per instruction
@@ -10,6 +10,8 @@ option is passed.
 from __future__ import annotations
 
 import functools
+import os
+from pathlib import Path
 
 import jax
 
@@ -35,3 +37,31 @@ def compiler_options() -> dict:
     except Exception:  # noqa: BLE001 - any refusal means: compile without it
         return {}
     return dict(_WIDE)
+
+
+def cache_root() -> Path:
+    """flexjax's cache folder: ``$FLEXJAX_CACHE_DIR``, else ``~/.cache/flexjax``."""
+    return Path(os.environ.get("FLEXJAX_CACHE_DIR") or Path.home() / ".cache" / "flexjax")
+
+
+def use_compilation_cache(directory: str | os.PathLike | None = None) -> Path | None:
+    """Keep compiled executables on disk (JAX's persistent compilation cache), so a later
+    process that builds the same loop loads it instead of compiling it again (a second
+    ``flexjax tune`` on one machine: 114 s -> 65 s, docs/performance.md). Tracing is not
+    cached; results are the same bit for bit (the same executable).
+
+    ``directory``: default ``cache_root() / "xla"``. Where a cache folder is already set
+    (``JAX_COMPILATION_CACHE_DIR``), or ``FLEXJAX_COMPILATION_CACHE=0``, nothing changes.
+    Returns the folder in use (None: none)."""
+    current = jax.config.jax_compilation_cache_dir
+    if current:
+        return Path(current)
+    if os.environ.get("FLEXJAX_COMPILATION_CACHE", "1") == "0":
+        return None
+    folder = Path(directory) if directory is not None else cache_root() / "xla"
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError:  # an unwritable home: compile as before
+        return None
+    jax.config.update("jax_compilation_cache_dir", str(folder))
+    return folder

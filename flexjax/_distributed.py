@@ -12,6 +12,8 @@ from __future__ import annotations
 
 import contextlib
 import os
+import socket
+import time
 from pathlib import Path
 
 import jax
@@ -46,6 +48,35 @@ def check_processes(num_processes, process_id) -> tuple[int, int]:
     return int(num_processes), int(process_id)
 
 
+def _reach(host: str, port: int, process_id: int, num_processes: int, timeout_s) -> None:
+    """Before JAX's own wait (a native one that ignores Ctrl-C and aborts the process at its
+    timeout): the coordinator's host must resolve, and a process other than 0 waits here,
+    interruptibly, until the coordinator accepts connections; ``ConnectionError`` in one line
+    otherwise (within ``timeout_s``)."""
+    who = f"process {process_id} of {num_processes}"
+    try:
+        socket.getaddrinfo(host, port, type=socket.SOCK_STREAM)
+    except OSError as exc:
+        raise ConnectionError(
+            f"{who}: the coordinator {host}:{port} does not resolve ({exc.strerror or exc}); "
+            "allowed: a host name or address every process can reach"
+        ) from None
+    if process_id == 0:  # process 0 starts the coordinator service itself
+        return
+    deadline = time.monotonic() + float(timeout_s)
+    while True:
+        try:
+            with socket.create_connection((host, port), timeout=1.0):
+                return
+        except OSError:
+            if time.monotonic() >= deadline:
+                raise ConnectionError(
+                    f"{who}: no coordinator at {host}:{port} within {timeout_s} s (is process 0 "
+                    "running?)"
+                ) from None
+            time.sleep(0.2)
+
+
 def start_processes(
     coordinator: str,
     *,
@@ -75,6 +106,7 @@ def start_processes(
         )
     if jax.config.jax_cpu_collectives_implementation is None:
         jax.config.update("jax_cpu_collectives_implementation", "gloo")
+    _reach(host, port, process_id, num_processes, timeout_s)
     bind = f"{host}:{port}" if host in LOOPBACK else None
     try:
         jax.distributed.initialize(

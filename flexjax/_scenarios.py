@@ -102,6 +102,22 @@ def grid(base: Params, values: dict) -> Batch:
     return Batch(set_values(base, table), table)
 
 
+def _check_room(n: int, columns: int) -> None:
+    """``ValueError`` with the estimate if ``n`` scenarios of ``columns`` drawn parameters
+    (float64; drawn, then set in the parameters: twice) would not fit in host memory."""
+    from ._memory import _size, available_bytes
+
+    needed = 2 * n * columns * 8
+    available, source = available_bytes()
+    if available is not None and needed > available:
+        raise ValueError(
+            f"n = {n} scenarios of {columns} drawn parameter(s) would need about "
+            f"{_size(needed)} of memory but {_size(available)} are available ({source}); "
+            f"allowed: n <= {available // (2 * columns * 8)} here (or fewer in chunks of "
+            "separate runs)"
+        )
+
+
 def sample(base: Params, ranges: dict, n: int, seed: int = 0) -> Batch:
     """``n`` seeded random scenarios; ``ranges[name] = (low, high)`` (uniform) or
     ``(low, high, "log")`` (log-uniform)."""
@@ -112,6 +128,7 @@ def sample(base: Params, ranges: dict, n: int, seed: int = 0) -> Batch:
     n, seed = int(n), int(seed)
     if not ranges:
         raise ValueError("sample needs at least one parameter range")
+    _check_room(n, len(ranges))
     rng = np.random.default_rng(seed)
     table = {}
     for name, spec in ranges.items():

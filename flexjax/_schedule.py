@@ -161,8 +161,10 @@ class Schedule(ScheduledGains):
     @classmethod
     def uniform(cls, n_knots: int, horizon: float = 10.0, gains: Gains | None = None, **knots):
         """:meth:`over_time` with ``n_knots`` knots evenly spaced over [0, ``horizon``] s."""
-        if not (isinstance(n_knots, int) and n_knots >= 1):
+        whole = isinstance(n_knots, (int, np.integer)) and not isinstance(n_knots, bool)
+        if not (whole and n_knots >= 1):
             raise ValueError(f"n_knots = {n_knots!r}; allowed: an integer >= 1")
+        n_knots = int(n_knots)
         times = np.linspace(0.0, horizon, n_knots) if n_knots > 1 else np.zeros(1)
         return cls.over_time(tuple(times), gains, **knots)
 

@@ -5,6 +5,8 @@ are replaced by a function that fails the test, and no output file may appear.""
 
 from __future__ import annotations
 
+import json
+import math
 import os
 import subprocess
 import sys
@@ -29,7 +31,7 @@ def no_simulation(monkeypatch):
 
     for name in ("simulate", "simulate_batch", "simulate_vmap", "compile_batch"):
         monkeypatch.setattr(fj, name, simulated)
-    for name in ("optimize", "search"):
+    for name in ("optimize", "search", "search_lockstep", "priced"):
         monkeypatch.setattr(tu, name, simulated)
 
 
@@ -229,3 +231,173 @@ def test_issue_reproductions_in_a_fresh_process(tmp_path):
         assert proc.returncode == 2, proc.stderr
         assert len(proc.stderr.strip().splitlines()) == 1, proc.stderr
         assert named in proc.stderr and proc.stdout == "", proc.stderr
+
+
+# The third reliability pass: budgets that pay for no step, API misuse.
+@pytest.fixture(scope="module")
+def short_objective():
+    base = fj.preset("paper")
+    base = base.replace(environment=base.environment.replace(theta_c=math.radians(1.0)))
+    space = tu.Space.create()
+    config = fj.Config(fractional="soe", horizon=0.2, t_c=0.1, t_p=0.15, t_steady=0.18)
+    return tu.Objective(space, config, base), space.from_params(fj.preset("paper"))
+
+
+@pytest.mark.parametrize("budget", [8, -5, 0, 15.5])
+def test_search_budget_below_one_population_is_refused(short_objective, budget, monkeypatch):
+    objective, z0 = short_objective
+    for name in ("simulate", "simulate_vmap", "simulate_batch"):  # nothing may be simulated
+        monkeypatch.setattr(fj, name, lambda *a, **k: pytest.fail("a simulation started"))
+    with pytest.raises(ValueError, match=rf"budget = {budget!r}: random needs at least 16 "):
+        tu.search(objective, z0, budget, tu.RandomSearch(popsize=16), progress=False)
+
+
+def test_gradient_search_budget_must_pay_for_its_gradient(short_objective):
+    objective, z0 = short_objective
+    objective = objective.replace(gradient_price=21)
+    method = tu.GuidedSearch(memory=10)
+    with pytest.raises(ValueError, match=r"quasi-newton needs at least 37 simulations .*"
+                       r"one gradient \(21 simulations\)"):  # fmt: skip
+        tu.check_budget(objective, z0, 36, method)
+    tu.check_budget(objective, z0, 37, method)  # enough: no error, no simulation
+    before = np.random.get_state()[1].copy()  # noqa: NPY002
+    tu.check_budget(objective, z0, 64, tu.CMAES(seed=3))  # cma seeds the global generator
+    assert np.array_equal(np.random.get_state()[1], before)  # noqa: NPY002 (left as it was)
+
+
+def test_tune_budget_that_pays_for_no_step_is_refused(work, capsys, no_simulation):
+    line = error_line(["tune", "--budget", "16", "--price", "model", "--out-dir", "t"], capsys)
+    assert "budget = 16: quasi-newton needs at least" in line and "allowed" in line
+    assert not (work / "t").exists()
+
+
+def test_schedule_knot_count_may_be_a_numpy_integer():
+    assert fj.Schedule.uniform(np.int64(4)).times == fj.Schedule.uniform(4).times
+    with pytest.raises(ValueError, match=r"n_knots = True; allowed: an integer >= 1"):
+        fj.Schedule.uniform(True)
+
+
+def test_tune_resume_with_another_budget_is_refused_before_any_run(work, capsys, no_simulation):
+    from experiments import tune, tune_setup
+
+    opts = tune.Options(budget=64, price="model", out_dir=work / "t")
+    base = fj.preset("paper")
+    _, config = tune_setup.configs(opts.surface, None, False)
+    space = tu.Space.create(dt=config.dt)
+    objective = tune_setup.objective_of(opts, space, base, config)
+    z0 = space.from_params(base)
+    method = tune_setup.method_of(opts, objective)
+    (work / "t").mkdir()
+    path = work / "t" / "checkpoint_tuned.npz"
+    record = {"fingerprint": tu.run_fingerprint(objective, z0, method), "budget": 64,
+              "best_J": 1.0, "history": [], "n_sims": 0}  # fmt: skip
+    tu.save_checkpoint(path, {"best_z": z0}, record)
+    before = path.read_bytes()
+    argv = ["tune", "--out-dir", "t", "--resume", "--price", "model", "--budget"]
+    err = error_line([*argv, "128"], capsys)
+    assert "t/checkpoint_tuned.npz" in err and "budget 64 != 128" in err and "--fresh" in err
+    err = error_line([*argv, "64", "--method", "guided"], capsys)  # another method
+    assert "t/checkpoint_tuned.npz" in err and "another run" in err, err
+    assert path.read_bytes() == before and files_in(work / "t") == {"checkpoint_tuned.npz"}
+
+
+def test_bench_suite_option_before_a_table_is_an_error(work, capsys, no_simulation):
+    line = error_line(["bench", "--json", "b.json", "batch", "--sizes", "1"], capsys)
+    assert "--json given before 'batch'" in line and "flexjax bench batch --json" in line
+    assert not (work / "b.json").exists()
+
+
+@pytest.mark.parametrize(
+    ("surface", "extras", "named"),
+    [("all", ["mu", "lam"], "--extras mu: the pd surface does not use it"),
+     ("pd", ["lam"], "--extras lam: the pd surface does not use it"),
+     ("pd_mu", ["S_i"], "--extras S_i: the pd_mu surface does not use it")],
+)  # fmt: skip
+def test_tune_extras_a_surface_ignores_are_refused(work, capsys, no_simulation, surface, extras,
+                                                   named):  # fmt: skip
+    line = error_line(["tune", "--surface", surface, "--extras", *extras], capsys)
+    assert named in line and "only" in line
+
+
+def test_more_local_processes_than_cores_is_refused(work, capsys, no_simulation):
+    line = error_line(["fig9", "--local-processes", "999"], capsys)
+    assert "--local-processes 999: this machine has" in line and "allowed: 1-" in line
+
+
+def test_huge_counts_are_refused_with_an_estimate(work, capsys, no_simulation):
+    line = error_line(["tune-study", "--seeds", "1000000000000", "--json", "s.json"], capsys)
+    assert (
+        "--seeds 1000000000000" in line and "days" in line and "allowed: an integer from 1" in line
+    )
+    line = error_line(["robustness", "--n", str(10**11), "--out", "r.json"], capsys)
+    assert f"n = {10**11} scenarios" in line and "would need about" in line and "allowed" in line
+
+
+def test_table3_with_a_file_of_another_horizon_says_so(work, capsys):
+    config = fj.Config(surface="pd", horizon=0.5, t_c=0.5, t_p=0.5, t_steady=0.5)
+    fj.write_json_atomic(work / "p.json", {"params": fj.params_to_dict(fj.preset("paper")),
+                                           "config": fj.config_to_dict(config)})  # fmt: skip
+    argv = ["table3", "--params", "p.json", "--surfaces", "pd", "--json", "t.json"]
+    assert cli.main(argv) == 0
+    out = capsys.readouterr().out
+    assert "NOT the paper's setting (horizon 0.5 s, the paper's 10 s" in out
+    assert "ours beside the paper" not in out
+    row = json.loads((work / "t.json").read_text())["pd"]
+    assert row["horizon_s"] == 0.5 and row["paper_setting"] is False
+
+
+def test_simulate_batch_under_grad_points_to_simulate_vmap():
+    import jax
+
+    params = fj.preset("paper")
+
+    def cost(k_st):
+        gains = params.gains.replace(k_st=k_st * np.ones(2))
+        return fj.simulate_batch(params.replace(gains=gains)).metrics.rmse.sum()
+
+    with pytest.raises(ValueError, match="simulate_batch was given traced parameters.*"
+                       "flexjax.simulate_vmap"):  # fmt: skip
+        jax.grad(cost)(1.0)
+
+
+@pytest.mark.parametrize("text", ['{"problems": {"a": 3}}', '{"problems": {"a": {"methods": '
+                                  '{"random": {"runs": [{"J": 1}]}}}}}', "[]"])  # fmt: skip
+def test_tune_study_resume_of_another_structure_is_one_line(work, capsys, no_simulation, text):
+    (work / "s.json").write_text(text)
+    line = error_line(["tune-study", "--json", "s.json", "--resume"], capsys)
+    assert "--json s.json: not a tune-study file" in line and "without --resume" in line
+
+
+def test_tune_study_resume_with_fewer_seeds_is_refused(work, capsys, no_simulation):
+    runs = [{"seed": s, "J": 1.5} for s in range(3)]
+    data = {"problems": {"nominal_pd_mu": {"methods": {"random": {"runs": runs}}}}}
+    fj.write_json_atomic(work / "s.json", data)
+    argv = ["tune-study", "--json", "s.json", "--resume", "--seeds", "1",
+            "--problems", "nominal_pd_mu", "--methods", "random"]  # fmt: skip
+    line = error_line(argv, capsys)
+    assert "--seeds 1: s.json holds seeds up to 2 of nominal_pd_mu random" in line
+    assert "--seeds >= 3" in line
+
+
+def test_start_processes_fails_in_one_line_on_a_bad_coordinator(tmp_path):
+    """An unresolvable host and a coordinator nobody runs: ConnectionError within the
+    timeout (not JAX's native abort), in a fresh process (JAX must not have started)."""
+    code = (
+        "import sys, flexjax as fj\n"
+        "try:\n"
+        "    fj.start_processes(sys.argv[1], num_processes=2, process_id=1, timeout_s=2)\n"
+        "except ConnectionError as exc:\n"
+        "    print('ConnectionError:', exc); sys.exit(3)\n"
+    )
+    import socket
+
+    with socket.socket() as s:  # a port nobody listens on
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    for address, said in (("no-such-host.invalid:1234", "does not resolve"),
+                          (f"127.0.0.1:{port}", "no coordinator at")):  # fmt: skip
+        proc = subprocess.run([sys.executable, "-c", code, address], capture_output=True,
+                              text=True, timeout=60, env=env)  # fmt: skip
+        assert proc.returncode == 3, proc.stderr
+        assert said in proc.stdout and "Traceback" not in proc.stderr, proc.stdout

@@ -251,3 +251,23 @@ def test_foreign_checkpoints_are_named_and_fresh_starts_over(tmp_path):
     for a, b, c in zip(plain.metrics, started_over.metrics, resumed.metrics):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
         np.testing.assert_array_equal(np.asarray(a), np.asarray(c))
+
+
+def test_progress_on_a_non_terminal_is_a_few_lines():
+    """Redirected to a file, 1,000 updates print one line per tenth (and the last), not 1,000;
+    a slow run adds one every LOG_EVERY_S."""
+    import io
+
+    stream = io.StringIO()  # not a terminal
+    with fj.Progress(1000, "run", stream=stream) as bar:
+        for _ in range(1000):
+            bar.update(1)
+    lines = stream.getvalue().splitlines()
+    assert len(lines) == 11 and lines[-1].startswith("run [" + "#" * 24 + "] 1000/1000")
+    stream = io.StringIO()
+    bar = fj.Progress(1000, "slow", stream=stream)
+    bar.update(1)
+    bar.update(1)  # same tenth, at once: no line
+    bar._logged = (bar._logged[0], bar._logged[1] - fj.Progress.LOG_EVERY_S)  # 10 s later
+    bar.update(1)
+    assert len(stream.getvalue().splitlines()) == 2

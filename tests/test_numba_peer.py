@@ -38,3 +38,21 @@ def test_parallel_rows_equal_serial_rows():
     serial = nl.simulate_metrics(np.stack(rows), "pd", parallel=False, **kwargs)
     np.testing.assert_array_equal(parallel, serial)
     assert len(set(parallel[:, 5])) == 3  # three environments, three steady forces
+
+
+@pytest.mark.parametrize("surface", ["pd", "pi_lambda_d_mu"])
+def test_specialised_peer_is_the_plain_one_where_g_and_alpha_are_zero(surface):
+    # the paper's setting has g = alpha = 0: cos(0) = 1 and the gravity terms vanish, so
+    # leaving them out and multiplying by per-run reciprocals changes rounding only
+    vector = nl.pack(fj.params_to_dict(fj.preset("paper")))
+    kwargs = dict(n_steps=N_STEPS, windows=WINDOWS)
+    plain = nl.simulate_metrics(vector, surface, **kwargs)[0]
+    special = nl.simulate_metrics(vector, surface, specialised=True, **kwargs)[0]
+    np.testing.assert_allclose(special, plain, rtol=1e-11, atol=1e-13)
+
+
+def test_specialised_peer_refuses_rows_with_gravity():
+    params = fj.params_to_dict(fj.preset("paper"))
+    params["plant"]["g"] = 9.8
+    with pytest.raises(ValueError, match=r"plant\.g = 9\.8.*allowed: 0"):
+        nl.simulate_metrics(nl.pack(params), "pd", n_steps=10, specialised=True)

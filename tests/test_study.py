@@ -320,3 +320,32 @@ def test_reference_runs_are_all_kept_in_j_star():
     assert entry["reference_J"] == 1.40 and entry["reference"]["J"] == 1.40
     _reference(entry, prob, args, 0.0)  # idempotent
     assert len(entry["references"]) == 2
+
+
+@pytest.mark.slow
+def test_lockstep_runs_are_the_separate_runs_bit_for_bit(short):
+    """Searches side by side (one batched call per round, rows of finished runs padded) take
+    the steps each takes alone: the same points, J and histories; two CMA-ES-based runs in
+    one stream do not draw from each other's generator."""
+    objective, z0 = short
+    methods = [
+        tu.GuidedSearch(popsize=8, n_line=4, seed=1, memory=10),
+        tu.CMAES(popsize=8, seed=1),
+        tu.RandomSearch(popsize=8, seed=1),
+        tu.GradientCMAES(popsize=8, n_line=2, seed=2),
+    ]
+    alone = [tu.search(objective, z0, 64, m, progress=False) for m in methods]
+    together = tu.search_lockstep(objective, z0, 64, methods, progress=False)
+    for a, b in zip(alone, together):
+        assert a.method == b.method
+        _same(a, b)
+    # the runs end at different rounds (the gradient runs pay for gradients): padding was used
+    assert len({len(r.history) for r in together}) > 1
+
+
+def test_lockstep_refuses_mismatched_checkpoints(short):
+    objective, z0 = short
+    with pytest.raises(ValueError, match="checkpoints: 1 paths for 2 methods"):
+        tu.search_lockstep(objective, z0, 96, [tu.CMAES(), tu.RandomSearch()], checkpoints=[None])
+    with pytest.raises(ValueError, match=r"methods = \[\]"):
+        tu.search_lockstep(objective, z0, 96, [])

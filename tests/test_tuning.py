@@ -266,7 +266,9 @@ def test_baselines_respect_the_budget(smooth):
             assert r.J <= r.history[0]["J"] and len(r.history) == 7
             again = tu.search(objective, z0, 30, method, progress=False)
             assert again.z.tobytes() == r.z.tobytes()  # deterministic for a seed
-        assert tu.search(objective, z0, 3, tu.CMAES(popsize=4), progress=False).n_sims == 0
+        # a budget below one population is refused, not a run of no simulation
+        with pytest.raises(ValueError, match=r"budget = 3: cma-es needs at least 4 simulations"):
+            tu.search(objective, z0, 3, tu.CMAES(popsize=4), progress=False)
     finally:
         jitted.population = population
 

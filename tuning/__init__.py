@@ -24,7 +24,9 @@ Built on flexjax's public API only. The pieces, one per module:
 from ._baselines import CMAES as CMAES
 from ._baselines import RandomSearch as RandomSearch
 from ._baselines import SearchResult as SearchResult
+from ._baselines import check_budget as check_budget
 from ._baselines import search as search
+from ._baselines import search_lockstep as search_lockstep
 from ._checkpoint import check_checkpoint as check_checkpoint
 from ._checkpoint import load_checkpoint as load_checkpoint
 from ._checkpoint import run_fingerprint as run_fingerprint

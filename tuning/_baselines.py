@@ -19,6 +19,7 @@ seed 0 as "random"); the checkpoint stores the pickled strategy and that generat
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import math
 import pickle
@@ -243,58 +244,226 @@ def search(
         raise ValueError(
             f"members_per_call = {members_per_call!r}; allowed: None or an integer >= 1"
         )
-    if checkpoint is not None:
-        checkpoint = fj.process_checkpoint(checkpoint)
-    z0 = np.asarray(z0, dtype=np.float64)
-    cost = method.popsize * objective.n_scenarios
-    gradient = hasattr(method, "prepare")  # a method that also takes gradients
-    key = run_fingerprint(objective, z0, method)
-    if checkpoint is not None:
-        fj.check_checkpoint(checkpoint, what="checkpoint")
-    if checkpoint is not None and resume and Path(checkpoint).exists():
-        state, best_z, best_J, history, n_sims, wall0 = _resume(checkpoint, key, method, budget)
-    else:
-        state = method.init(z0)
-        best_z, best_J, history, n_sims, wall0 = z0, math.inf, [], 0, 0.0
-    start = time.perf_counter()
-    with fj.Progress(max(budget // cost, 1), method.label, enabled=progress) as bar:
-        if checkpoint is not None:
-            bar.update(len(history), "(from checkpoint)" if history else "")
-        while True:
-            extra = method.gradient_sims(state, objective, best_z) if gradient else 0
-            if n_sims + cost + extra > budget:
-                break
-            if extra:
-                state, value = method.prepare(state, objective, best_z)
-                n_sims += extra
-                if value < best_J:
-                    best_J = value
-            Z = method.ask(state, best_z, first=not history)
+    run = _Run(objective, z0, budget, method, checkpoint=checkpoint, resume=resume)
+    with fj.Progress(run.total, method.label, enabled=progress) as bar:
+        if run.restored:
+            bar.update(run.restored, "(from checkpoint)")
+        Z = run.start()
+        while Z is not None:
             values, aux = _population(objective, Z, members_per_call, share_processes)
-            i = int(np.argmin(values))
-            improved = values[i] < best_J
-            state = method.tell(state, Z, values, improved=improved)
-            n_sims += cost
-            if improved:
-                best_J, best_z = float(values[i]), Z[i].copy()
-            history.append(_row(n_sims, values, aux, best_J, i))
-            history[-1]["wall_s"] = wall0 + time.perf_counter() - start
-            if checkpoint is not None:
-                save_checkpoint(
-                    checkpoint,
-                    {**method.save(state), "best_z": best_z},
-                    {
-                        "fingerprint": key,
-                        "budget": budget,
-                        "best_J": best_J,
-                        "history": history,
-                        "n_sims": n_sims,
-                        "wall_s": wall0 + time.perf_counter() - start,
-                    },
+            Z = run.tell(values, aux)
+            bar.update(1, run.note())
+    return run.result()
+
+
+def _check_budget(budget, method, cost: int, gradient: int, n_scenarios: int) -> None:
+    """``ValueError`` naming the method, the budget and the minimum unless ``budget`` pays
+    for one population (and the gradient taken before it)."""
+    minimum = cost + gradient
+    whole = isinstance(budget, (int, np.integer)) and not isinstance(budget, bool)
+    if whole and budget >= minimum:
+        return
+    parts = f"one population of {method.popsize} x {n_scenarios} scenario(s)"
+    if gradient:
+        parts += f" and one gradient ({gradient} simulations)"
+    raise ValueError(
+        f"budget = {budget!r}: {method.name} needs at least {minimum} simulations ({parts}); "
+        f"allowed: an integer >= {minimum}"
+    )
+
+
+def check_budget(objective: Objective, z0, budget, method) -> None:
+    """``ValueError`` naming the method, the budget and the minimum unless ``budget`` pays
+    for ``method``'s first population (and its gradient) from ``z0``; no simulation, and
+    NumPy's global generator is left as it was."""
+    saved = np.random.get_state()  # noqa: NPY002 (cma seeds it)
+    try:
+        _Run(objective, z0, budget, method)
+    finally:
+        np.random.set_state(saved)  # noqa: NPY002
+
+
+class _Run:
+    """One search as a sequence of populations (what :func:`search` and
+    :func:`search_lockstep` drive): ``start()`` and ``tell(values, aux)`` return the next
+    population to evaluate, or None when the budget cannot pay for another; the method's
+    gradients (``prepare``) are taken in between, the checkpoint written after each
+    population."""
+
+    def __init__(self, objective, z0, budget, method, *, checkpoint=None, resume=False):
+        if checkpoint is not None:
+            checkpoint = fj.process_checkpoint(checkpoint)
+        self.objective, self.budget, self.method = objective, budget, method
+        self.checkpoint = checkpoint
+        self.z0 = z0 = np.asarray(z0, dtype=np.float64)
+        self.cost = method.popsize * objective.n_scenarios
+        self.gradient = hasattr(method, "prepare")  # a method that also takes gradients
+        self.key = run_fingerprint(objective, z0, method)
+        if checkpoint is not None:
+            fj.check_checkpoint(checkpoint, what="checkpoint")
+        self.rng_state = None  # NumPy's global generator as this run left it (cma draws from it)
+        with self._own_rng():
+            if checkpoint is not None and resume and Path(checkpoint).exists():
+                restored = _resume(checkpoint, self.key, method, budget)
+                self.state, self.best_z, self.best_J, self.history, self.n_sims, self.wall0 = (
+                    restored
                 )
-            bar.update(1, f"best J {best_J:.4f} sims {n_sims}")
-    wall = wall0 + time.perf_counter() - start
-    return SearchResult(best_z, best_J, history, n_sims, wall, method.name)
+            else:
+                self.state = method.init(z0)
+                self.best_z, self.best_J, self.history, self.n_sims, self.wall0 = (
+                    z0, math.inf, [], 0, 0.0,
+                )  # fmt: skip
+        if not self.history:  # a fresh run: the budget must pay for its first population
+            with self._own_rng():
+                first = method.gradient_sims(self.state, objective, z0) if self.gradient else 0
+            _check_budget(budget, method, self.cost, first, objective.n_scenarios)
+        self.restored = len(self.history) if checkpoint is not None else 0
+        self.total = max(budget // self.cost, 1)
+        self.Z = None
+        self.clock = time.perf_counter()
+        self.attributed = None  # side by side: the seconds charged to this run (wall_s)
+
+    @contextlib.contextmanager
+    def _own_rng(self):
+        """NumPy's global generator in this run's state while the method runs (runs side by
+        side do not draw from each other's stream; alone, a no-op)."""
+        if self.rng_state is not None:
+            np.random.set_state(self.rng_state)  # noqa: NPY002 (cma)
+        try:
+            yield
+        finally:
+            self.rng_state = np.random.get_state()  # noqa: NPY002 (cma)
+
+    def start(self):
+        """The first population to evaluate (None: the budget pays for none)."""
+        self.clock = time.perf_counter()
+        with self._own_rng():
+            return self._next()
+
+    def _next(self):
+        method, objective = self.method, self.objective
+        extra = method.gradient_sims(self.state, objective, self.best_z) if self.gradient else 0
+        if self.n_sims + self.cost + extra > self.budget:
+            self.Z = None
+            return None
+        if extra:
+            began = time.perf_counter()
+            self.state, value = method.prepare(self.state, objective, self.best_z)
+            if self.attributed is not None:
+                self.attributed += time.perf_counter() - began
+            self.n_sims += extra
+            if value < self.best_J:
+                self.best_J = value
+        self.Z = method.ask(self.state, self.best_z, first=not self.history)
+        return self.Z
+
+    def tell(self, values, aux):
+        """Take the population's values; the next population (None: done)."""
+        with self._own_rng():
+            return self._tell(values, aux)
+
+    def _tell(self, values, aux):
+        Z = self.Z
+        i = int(np.argmin(values))
+        improved = values[i] < self.best_J
+        self.state = self.method.tell(self.state, Z, values, improved=improved)
+        self.n_sims += self.cost
+        if improved:
+            self.best_J, self.best_z = float(values[i]), Z[i].copy()
+        self.history.append(_row(self.n_sims, values, aux, self.best_J, i))
+        self.history[-1]["wall_s"] = self.wall_s()
+        if self.checkpoint is not None:
+            save_checkpoint(
+                self.checkpoint,
+                {**self.method.save(self.state), "best_z": self.best_z},
+                {
+                    "fingerprint": self.key,
+                    "budget": self.budget,
+                    "best_J": self.best_J,
+                    "history": self.history,
+                    "n_sims": self.n_sims,
+                    "wall_s": self.wall_s(),
+                },
+            )
+        return self._next()
+
+    def wall_s(self) -> float:
+        """Seconds this run has taken: alone, its elapsed time; side by side, its own
+        gradients plus its share of each batched call (its rows over the live rows)."""
+        if self.attributed is not None:
+            return self.wall0 + self.attributed
+        return self.wall0 + time.perf_counter() - self.clock
+
+    def note(self) -> str:
+        return f"best J {self.best_J:.4f} sims {self.n_sims}"
+
+    def result(self) -> SearchResult:
+        return SearchResult(
+            self.best_z, self.best_J, self.history, self.n_sims, self.wall_s(), self.method.name
+        )
+
+
+def search_lockstep(
+    objective: Objective,
+    z0,
+    budget: int,
+    methods,
+    *,
+    checkpoints=None,
+    resume: bool = False,
+    progress: bool = True,
+    label: str = "lockstep",
+) -> list[SearchResult]:
+    """:func:`search` of every method of ``methods`` side by side, from the same ``z0`` with
+    the same ``budget``: at each round, the populations of every run not yet done are
+    evaluated in ONE batched call (as wide as all the runs' populations together, the rows of
+    the runs already done filled with copies, so one executable serves every round), then
+    each run takes its rows. Each run is the run :func:`search` makes with that method, bit
+    for bit (the rows of a batched call do not depend on each other; tested), and keeps its
+    own checkpoint (``checkpoints``: a path or None per method; ``resume`` continues each).
+
+    A run's ``wall_s`` (and its history's) is what it is charged: its own gradients plus, of
+    each batched call, the share of its rows among the rows of the runs not yet done.
+    """
+    methods = list(methods)
+    if not methods:
+        raise ValueError("methods = []; allowed: one search method or more")
+    checkpoints = [None] * len(methods) if checkpoints is None else list(checkpoints)
+    if len(checkpoints) != len(methods):
+        raise ValueError(
+            f"checkpoints: {len(checkpoints)} paths for {len(methods)} methods; allowed: one "
+            "per method (None: none)"
+        )
+    runs = [
+        _Run(objective, z0, budget, m, checkpoint=c, resume=resume)
+        for m, c in zip(methods, checkpoints)
+    ]
+    widths = [m.popsize for m in methods]
+    offsets = np.cumsum([0, *widths])
+    total = max(r.total - r.restored for r in runs)
+    for run in runs:
+        run.attributed = 0.0
+    with fj.Progress(max(total, 1), label, enabled=progress) as bar:
+        pending = [r.start() for r in runs]
+        while any(Z is not None for Z in pending):
+            live = sum(w for Z, w in zip(pending, widths) if Z is not None)
+            filler = next(Z for Z in pending if Z is not None)[-1]
+            rows = [
+                Z if Z is not None else np.broadcast_to(filler, (w, filler.size))
+                for Z, w in zip(pending, widths)
+            ]
+            began = time.perf_counter()
+            values, aux = _population(objective, np.concatenate(rows))
+            aux = jax.device_get(aux)
+            call_s = time.perf_counter() - began
+            for i, run in enumerate(runs):
+                if pending[i] is None:
+                    continue
+                run.attributed += call_s * widths[i] / live
+                part = slice(offsets[i], offsets[i + 1])
+                pending[i] = run.tell(values[part], {k: v[part] for k, v in aux.items()})
+            bar.update(1, " ".join(f"{r.method.name} {r.best_J:.4f}" for r in runs))
+    return [r.result() for r in runs]
 
 
 def _resume(path, key: str, method, budget: int):

@@ -106,13 +106,14 @@ def load_run(path, key: str, **expected) -> tuple[dict, dict]:
     return arrays, record
 
 
-def check_checkpoint(path, objective, z0, settings) -> None:
+def check_checkpoint(path, objective, z0, settings, *, budget: int | None = None) -> None:
     """Before a resumed run starts: ``ValueError`` unless the checkpoint at ``path`` is
     missing or readable and made by the run of ``objective``, ``z0`` and ``settings`` (see
-    :func:`run_fingerprint`)."""
+    :func:`run_fingerprint`) with ``budget`` (a search's; None: not checked)."""
     if Path(path).exists():
         fj.check_checkpoint(path, what="checkpoint")
-        load_run(path, run_fingerprint(objective, z0, settings))
+        expected = {} if budget is None else {"budget": budget}
+        load_run(path, run_fingerprint(objective, z0, settings), **expected)
 
 
 def restore(path, stored: dict, names) -> list:

@@ -38,8 +38,7 @@ PRICES_FILE = "gradient_prices.json"
 
 def cache_path() -> Path:
     """The cache file: ``$FLEXJAX_CACHE_DIR/gradient_prices.json`` or under ~/.cache/flexjax."""
-    root = os.environ.get("FLEXJAX_CACHE_DIR") or Path.home() / ".cache" / "flexjax"
-    return Path(root) / PRICES_FILE
+    return fj.cache_root() / PRICES_FILE
 
 
 def _cores() -> int:

@@ -16,9 +16,12 @@ only: the history is the GL history, not a stored series), the scenarios drawn a
   before lowering; on an accelerator also the device's ``peak_bytes_in_use``;
 * NumPy: ONE run of the float64 reference loop (``experiments/reference.py``, same surface)
   timed once and multiplied by the batch size (the reference has no batch axis);
-* Numba: the compiled scalar peer (``experiments/bench/numba_loop.py``, exact GL, float64)
-  on the same scenarios, one per core (``prange``), best of 2 after a warm-up call; where the
-  whole batch would take more than ~10 s it runs on a part and is scaled to the batch
+* Numba: the compiled scalar peer (``experiments/bench/numba_loop.py``, exact GL, float64,
+  the paper's integration of (5)) on the same scenarios, one per core (``prange``), best of 2
+  after a warm-up call, in both builds: the plain reading of the model (``Numba plain``) and
+  the specialised one that leaves out the g = alpha = 0 terms as flexjax's scan does and
+  computes the per-run constants once (``Numba``, the fair peer); where the whole batch
+  would take more than ~10 s it runs on a part and is scaled to the batch
   (``peer_scenarios``); x Numba = its time / run. Skipped without ``numba`` or for float32.
 
 ``--dtype``, ``--history``, ``--fractional``, ``--horizon`` and ``--devices`` change the
@@ -35,6 +38,7 @@ Run::
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import time
 from collections.abc import Callable, Sequence
@@ -154,6 +158,7 @@ def bench_row(row: Row, repeats: int, max_repeat_s: float) -> dict:
         "device_list": [str(d) for d in local[:devices]],
         **peer,
         **({"peer_speedup": peer["peer_batch_s"] / best} if peer else {}),
+        **({"peer_plain_speedup": peer["peer_plain_batch_s"] / best} if peer else {}),
     }
 
 
@@ -161,8 +166,11 @@ PEER_BUDGET_S = 10.0  # the peer runs on a part of a batch that would take longe
 
 
 def peer_time(params: fj.Params, config: fj.Config, size: int) -> dict:
-    """The compiled scalar peer on the row's scenarios: its time for the whole batch (one
-    scenario per core), the scenarios it ran, its cores; {} without numba."""
+    """The compiled scalar peer on the row's scenarios, both builds (numba_loop's doc): its
+    time for the whole batch (one scenario per core), the scenarios it ran, its cores; {}
+    without numba. ``peer_batch_s`` is the specialised build's (the fair peer: it leaves out
+    the g = alpha = 0 terms flexjax's scan leaves out), ``peer_plain_batch_s`` the plain
+    reading's; where g or alpha is not zero, both are the plain build's."""
     try:
         from . import numba_loop
     except ImportError:  # pragma: no cover - numba is in the bench and test extras
@@ -179,18 +187,37 @@ def peer_time(params: fj.Params, config: fj.Config, size: int) -> dict:
         history_length=config.history_length,
         windows=(config.t_c, config.t_p, config.t_steady),
     )
-    numba_loop.simulate_metrics(vectors[:1], config.surface, **kwargs)  # compile, warm up
-    t_one, _, _ = best_of(
-        lambda: numba_loop.simulate_metrics(vectors[:1], config.surface, parallel=False, **kwargs),
-        1,
-    )
+    try:
+        numba_loop.check_known_zero(vectors)
+        builds = {"plain": False, "specialised": True}
+    except ValueError:
+        builds = {"plain": False}
     cores = numba.get_num_threads()
+    out = {"peer_cores": cores}
+    for name, specialised in builds.items():
+        out.update(_peer_build(numba_loop, vectors, config.surface, specialised, kwargs, name))
+    fair = "specialised" if "specialised" in builds else "plain"
+    out["peer_batch_s"] = out[f"peer_{fair}_batch_s"]
+    out["peer_scenarios"] = out[f"peer_{fair}_scenarios"]
+    out["peer_build"] = fair
+    return out
+
+
+def _peer_build(numba_loop, vectors, surface, specialised, kwargs, name) -> dict:
+    """One build of the peer on ``vectors``: its time for all of them (one per core), scaled
+    from a part where the whole would take more than ``PEER_BUDGET_S``."""
+    import numba
+
+    size, cores = len(vectors), numba.get_num_threads()
+    run = functools.partial(
+        numba_loop.simulate_metrics, surface=surface, specialised=specialised, **kwargs
+    )
+    run(vectors[:1])  # compile, warm up
+    t_one, _, _ = best_of(lambda: run(vectors[:1], parallel=False), 1)
     n = size if t_one * size / cores <= PEER_BUDGET_S else max(cores, int(PEER_BUDGET_S / t_one))
     n = min(n, size)
-    best, _, _ = best_of(
-        lambda: numba_loop.simulate_metrics(vectors[:n], config.surface, **kwargs), 2
-    )
-    return {"peer_batch_s": best * size / n, "peer_scenarios": n, "peer_cores": cores}
+    best, _, _ = best_of(lambda: run(vectors[:n]), 2)
+    return {f"peer_{name}_batch_s": best * size / n, f"peer_{name}_scenarios": n}
 
 
 def child_row(row: Row, repeats: int, max_repeat_s: float) -> dict:
@@ -293,7 +320,7 @@ TABLE = Table(
     columns(
         "surface integration batch trace_s* compile_s* run_s* runs* sims_per_s steps_per_s* "
         "peak_rss_MiB* rss_delta_MiB* device_peak_MiB api_s numpy_batch_s speedup* "
-        "peer_batch_s peer_speedup"
+        "peer_plain_batch_s peer_batch_s peer_plain_speedup peer_speedup"
     ),
     _view,
 )

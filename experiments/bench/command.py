@@ -76,12 +76,28 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         module.add_arguments(sub)
 
 
+def _suite_options_before(argv, table: str) -> list[str]:
+    """The options of ``argv`` (``bench ... TABLE ...``) given before the table's name."""
+    tokens = list(argv)
+    if table not in tokens:
+        return []
+    return [t.split("=")[0] for t in tokens[: tokens.index(table)] if t.startswith("--")]
+
+
 def run(args: argparse.Namespace) -> int:
     """Run the suite (or the table named by the subcommand) and print its tables; the
     ``--json`` path is checked first."""
+    table = getattr(args, "bench_table", None)
+    if table is not None:
+        misplaced = _suite_options_before(getattr(args, "argv", []), table)
+        if misplaced:
+            raise ValueError(
+                f"{misplaced[0]} given before '{table}': the suite's options do not reach a "
+                f"table; allowed: flexjax bench {table} {misplaced[0]} ..."
+            )
     check_outputs({"--json": args.json})
-    if getattr(args, "bench_table", None) is not None:
-        return TABLES[args.bench_table][0].run(args)
+    if table is not None:
+        return TABLES[table][0].run(args)
     if args.gradient_child:
         print(json.dumps(gradient_row(**json.loads(args.gradient_child))))
         return 0

@@ -6,6 +6,16 @@ discretisation and the same order of operations, so it matches it to rounding (t
 it is what a user who wants speed without JAX would write: the benchmark's fair peer. The
 Grünwald–Letnikov sums are exact over the stored history (O(N_h) per step). Needs the optional
 ``numba`` package (``pip install -e ".[bench]"``).
+
+Two builds (``simulate_metrics(..., specialised=...)``):
+
+* plain: the model as written, every term of (4), (6), (16), (17) and (31) computed;
+* specialised (the bench's peer): what a competent Numba author would write for the paper's
+  setting, and what flexjax's scan itself does there: the terms with g = 0 and alpha = 0 left
+  out (no ``cos`` in the plant, the estimator or u_eq: flexjax's ``zeros``), and the
+  per-run constants (1 / (J n^2), 1 / (m l^2), c_d, v n^2, K n, n Gamma_c) computed once per
+  run instead of once per stage (flexjax's ``PlantConstants``). Rows with g or alpha not zero
+  are refused. Products by reciprocals round differently from the plain build's divisions.
 """
 
 from __future__ import annotations
@@ -50,8 +60,10 @@ def pack_batch(params, size: int) -> np.ndarray:
     return np.stack(columns, axis=1)
 
 
-def _build():
+def _build(specialised: bool = False):
     import numba
+
+    known_zero = bool(specialised)  # a compile-time constant of every kernel below
 
     njit = numba.njit(cache=False, fastmath=False)
     i_plant = tuple(INDEX[f"plant.{f}"] for f in ("J", "v", "n", "K", "m", "l", "K1", "K3", "xi"))
@@ -83,7 +95,32 @@ def _build():
         return k_e * l * (x2 - theta_c) + v_e * l * x3 if x2 >= theta_c else 0.0
 
     @njit
-    def rhs(x0, x1, x2, x3, V, p, stick):
+    def constants(p):
+        """(1 / (J n^2), 1 / (m l^2), c_d, v n^2, K n, n Gamma_c) of the true plant."""
+        J, v, n, K, m, l = p[I_J], p[I_V], p[I_N], p[I_K], p[I_M], p[I_L]
+        c_d = 2.0 * p[I_XI] * l * math.sqrt(m * p[I_K1])
+        return 1.0 / (J * n * n), 1.0 / (m * l * l), c_d, v * n * n, K * n, n * p[i_gc]
+
+    @njit
+    def rhs_known_zero(x0, x1, x2, x3, V, p, stick, c):
+        """(4), (6) with g = alpha = 0 and the per-run constants ``c``."""
+        inv_load, inv_tip, c_d, v_n2, K_n, n_gc = c
+        n, K, l, K1, K3, gamma_c = p[I_N], p[I_K], p[I_L], p[I_K1], p[I_K3], p[i_gc]
+        delta = x0 - x2
+        gamma_l = K1 * delta + K3 * delta**3
+        if abs(n * x1) >= stick:
+            drive = K_n * V - n_gc * sign(x1)
+        else:
+            drive = K_n * V - n * (sign(V) * min(K * abs(V), gamma_c))
+        a_l = (drive - v_n2 * x1 - gamma_l) * inv_load
+        f_e = rhs_force(x2, x3, p)
+        a_t = (gamma_l - c_d * x3 - f_e * l) * inv_tip
+        return x1, a_l, x3, a_t
+
+    @njit
+    def rhs(x0, x1, x2, x3, V, p, stick, c):
+        if known_zero:
+            return rhs_known_zero(x0, x1, x2, x3, V, p, stick, c)
         J, v, n, K, m, l = p[I_J], p[I_V], p[I_N], p[I_K], p[I_M], p[I_L]
         K1, K3, xi, alpha, g, gamma_c = p[I_K1], p[I_K3], p[I_XI], p[i_alpha], p[i_g], p[i_gc]
         delta = x0 - x2
@@ -154,6 +191,7 @@ def _build():
             p[i_gain[9]],
         )
         k_c, k_p, k_ss, t_f = windows[0], windows[1], windows[2], windows[3]
+        c = constants(p)
         c_d_n = 2.0 * xi_n * l_n * math.sqrt(m_n * K1_n)
         M_n = J_n * n_n**2 + m_n * l_n**2
         a_n = -m_n * g_n * l_n / M_n
@@ -180,7 +218,7 @@ def _build():
             t = k * dt
             delta = x0 - x2
             gamma_l = K1_p * delta + K3_p * delta**3
-            _, a_l, _, a_t = rhs(x0, x1, x2, x3, V_prev, p, stick)
+            _, a_l, _, a_t = rhs(x0, x1, x2, x3, V_prev, p, stick, c)
             ddelta = x1 - x3
             stiff = K1_p + 3.0 * K3_p * delta * delta
             g_dot = stiff * ddelta
@@ -188,12 +226,15 @@ def _build():
             th_hat = x0 - gamma_l / K1_n
             dth_hat = x1 - g_dot / K1_n
             ddth_hat = a_l - g_ddot / K1_n
-            F_hat = (
-                gamma_l
-                - m_n * l_n * l_n * ddth_hat
-                - c_d_n * math.cos(alpha_n * (th_hat - x0)) * dth_hat
-                - m_n * g_n * l_n * math.cos(th_hat)
-            ) / l_n
+            if known_zero:
+                F_hat = (gamma_l - m_n * l_n * l_n * ddth_hat - c_d_n * dth_hat) / l_n
+            else:
+                F_hat = (
+                    gamma_l
+                    - m_n * l_n * l_n * ddth_hat
+                    - c_d_n * math.cos(alpha_n * (th_hat - x0)) * dth_hat
+                    - m_n * g_n * l_n * math.cos(th_hat)
+                ) / l_n
             contact = F_hat > threshold
             F_m = F_hat if contact else 0.0
             th_d, dth_d, ddth_d = desired(t)
@@ -227,8 +268,9 @@ def _build():
                 P = (S_p / S_d) * gl(w_1mmu, s_1mmu, ed_hist, k, nh)
                 Q = (S_i / S_d) * gl(w_2mlmm, s_2mlmm, e_hist, k, nh)
             z = -F_m * l_n / M_n
+            gravity = 0.0 if known_zero else a_n * math.cos(x0)
             u_eq = -(1.0 / b_n) * (
-                P + Q + a_n * math.cos(x0) + c_n * x1 + z - (ddth_d - E_ddot) + (k_s / S_d) * sigma
+                P + Q + gravity + c_n * x1 + z - (ddth_d - E_ddot) + (k_s / S_d) * sigma
             )
             L = L_contact if contact else L_free
             if observer:
@@ -255,12 +297,12 @@ def _build():
                 t_contact = t
             if k == n_steps:
                 break
-            k1 = rhs(x0, x1, x2, x3, V, p, stick)
+            k1 = rhs(x0, x1, x2, x3, V, p, stick, c)
             h = 0.5 * dt
-            k2 = rhs(x0 + h * k1[0], x1 + h * k1[1], x2 + h * k1[2], x3 + h * k1[3], V, p, stick)
-            k3 = rhs(x0 + h * k2[0], x1 + h * k2[1], x2 + h * k2[2], x3 + h * k2[3], V, p, stick)
+            k2 = rhs(x0 + h * k1[0], x1 + h * k1[1], x2 + h * k1[2], x3 + h * k1[3], V, p, stick, c)
+            k3 = rhs(x0 + h * k2[0], x1 + h * k2[1], x2 + h * k2[2], x3 + h * k2[3], V, p, stick, c)
             k4 = rhs(
-                x0 + dt * k3[0], x1 + dt * k3[1], x2 + dt * k3[2], x3 + dt * k3[3], V, p, stick
+                x0 + dt * k3[0], x1 + dt * k3[1], x2 + dt * k3[2], x3 + dt * k3[3], V, p, stick, c
             )
             s = dt / 6.0
             x0 = x0 + s * (k1[0] + 2.0 * k2[0] + 2.0 * k3[0] + k4[0])
@@ -295,12 +337,27 @@ def _build():
 
 
 _COMPILED: dict = {}
+# what the specialised build leaves out: these must be zero in every row
+KNOWN_ZERO = ("plant.g", "plant.alpha", "nominal.g", "nominal.alpha")
 
 
-def _kernels():
-    if not _COMPILED:
-        _COMPILED["run"], _COMPILED["run_batch"] = _build()
-    return _COMPILED["run"], _COMPILED["run_batch"]
+def _kernels(specialised: bool = False):
+    if specialised not in _COMPILED:
+        _COMPILED[specialised] = _build(specialised)
+    return _COMPILED[specialised]
+
+
+def check_known_zero(vectors: np.ndarray) -> None:
+    """``ValueError`` naming the field unless every row has g = alpha = 0 (plant and
+    nominal model): what the specialised build assumes."""
+    for name in KNOWN_ZERO:
+        column = vectors[:, INDEX[name]]
+        if np.any(column != 0.0):
+            bad = float(column[column != 0.0][0])
+            raise ValueError(
+                f"{name} = {bad!r}: the specialised peer leaves that term out; allowed: 0 "
+                "(or specialised=False)"
+            )
 
 
 def simulate_metrics(
@@ -314,13 +371,18 @@ def simulate_metrics(
     windows: tuple[float, float, float] = (3.0, 4.5, 8.0),
     stick_threshold: float = 1e-6,
     parallel: bool = True,
+    specialised: bool = False,
 ) -> np.ndarray:
     """Metrics (columns :data:`METRICS`) of each row of ``vectors`` (from :func:`pack`).
 
-    ``parallel`` runs the rows with ``prange`` over the cores, else one after another on one.
+    ``parallel`` runs the rows with ``prange`` over the cores, else one after another on one;
+    ``specialised``: the build without the g = alpha = 0 terms (module doc; refused for rows
+    where they are not zero).
     """
-    run, run_batch = _kernels()
     vectors = np.atleast_2d(np.asarray(vectors, dtype=np.float64))
+    if specialised:
+        check_known_zero(vectors)
+    run, run_batch = _kernels(bool(specialised))
     n_hist = n_steps + 1 if history_length is None else int(history_length)
     t_c, t_p, t_steady = windows
     win = np.array(

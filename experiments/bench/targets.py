@@ -66,24 +66,31 @@ def targets(result: dict) -> list[dict]:
             "{:.0f}x",
         )
     )
-    peer = _best_row(
-        result["throughput"], surface="pd", batch=1024, dtype="float64", integration="hybrid"
-    )
-    ratio = peer.get("peer_speedup") if peer else None
-    place = where(peer) if peer else "not run (needs pd, batch 1024, float64)"
-    if peer and ratio is None:
-        place += " (no compiled peer: install the bench extra)"
-    out.append(
-        _target(
-            "PD x 1024, float64: throughput / compiled scalar loop (one scenario per core)",
-            f">= {TARGET_PEER:.0f}x",
-            ratio,
-            ratio is not None and ratio >= TARGET_PEER,
-            place,
-            full_run,
-            "{:.2f}x",
+    for integration, what in (
+        ("hybrid", "converged plant"),
+        ("paper", "paper integration, the peer's own"),
+    ):
+        peer = _best_row(
+            result["throughput"], surface="pd", batch=1024, dtype="float64", integration=integration
         )
-    )
+        ratio = peer.get("peer_speedup") if peer else None
+        place = where(peer) if peer else f"not run (needs pd, batch 1024, float64, {integration})"
+        if peer and ratio is None:
+            place += " (no compiled peer: install the bench extra)"
+        elif peer:
+            place += f" (peer: {peer.get('peer_build', 'plain')} build)"
+        out.append(
+            _target(
+                f"PD x 1024, float64, {what}: throughput / fair compiled scalar loop "
+                "(one scenario per core)",
+                f">= {TARGET_PEER:.0f}x",
+                ratio,
+                ratio is not None and ratio >= TARGET_PEER,
+                place,
+                full_run,
+                "{:.2f}x",
+            )
+        )
     grads = [r for r in result["gradient"] if r.get("mode") != "primal" and "x_primal" in r]
     for method in dict.fromkeys(r["method"] for r in grads):
         pick = min((r for r in grads if r["method"] == method), key=lambda r: r["x_primal"])
