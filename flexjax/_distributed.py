@@ -11,6 +11,7 @@ checkpoint (:func:`process_checkpoint`).
 from __future__ import annotations
 
 import contextlib
+import itertools
 import os
 import socket
 import time
@@ -146,10 +147,35 @@ def process_checkpoint(path: str | os.PathLike) -> Path:
     return path.with_name(name)
 
 
+_ARRIVALS = itertools.count()  # collectives so far: every process makes them in one order
+
+
+def _wait_for_peers(poll_s: float = 0.05) -> None:
+    """Until every process has reached this collective, through the coordinator's key-value
+    store, polled (Ctrl-C works): the collectives library gives a peer only 30 s to arrive,
+    and a process with less work (a resumed study) may wait far longer for a busy one."""
+    from jax._src import distributed
+
+    client = getattr(distributed.global_state, "client", None)
+    if client is None or jax.process_count() == 1:
+        return
+    prefix = f"flexjax/arrived/{next(_ARRIVALS)}"
+    client.key_value_set(f"{prefix}/{jax.process_index()}", "1")
+    for rank in range(jax.process_count()):
+        while True:
+            try:
+                client.key_value_try_get(f"{prefix}/{rank}")
+                break
+            except Exception:  # noqa: BLE001 - not there yet (JAX raises its runtime error)
+                time.sleep(poll_s)
+
+
 @contextlib.contextmanager
 def _collective(what: str):
     """A collective whose peer process died is an expected failure: one ``ConnectionError``
-    (printed as one line by the command line), not a runtime traceback."""
+    (printed as one line by the command line), not a runtime traceback. Every process
+    arrives first (:func:`_wait_for_peers`)."""
+    _wait_for_peers()
     try:
         yield
     except jax.errors.JaxRuntimeError as exc:

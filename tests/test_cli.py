@@ -25,7 +25,8 @@ def check_table3(path: Path) -> None:
     rows = json.loads(path.read_text())
     assert list(rows) == SURFACES
     for surface, row in rows.items():
-        assert set(row) == KEYS, surface
+        assert set(row) == KEYS | {"horizon_s", "dt_s", "paper_setting"}, surface
+        assert (row["horizon_s"], row["dt_s"], row["paper_setting"]) == (10.0, 0.001, True)
         for key in KEYS - {"status"}:
             assert type(row[key]) is float, (surface, key)
         assert row["status"] == "ok", surface

@@ -401,3 +401,24 @@ def test_start_processes_fails_in_one_line_on_a_bad_coordinator(tmp_path):
                               text=True, timeout=60, env=env)  # fmt: skip
         assert proc.returncode == 3, proc.stderr
         assert said in proc.stdout and "Traceback" not in proc.stderr, proc.stdout
+
+
+@pytest.mark.slow
+def test_ctrl_c_to_the_launcher_is_one_line(tmp_path):
+    """Ctrl-C at a terminal (SIGINT to the whole process group: the launcher and its
+    workers) while two local processes run: exit 130, one line, no traceback."""
+    import signal
+    import time
+
+    env = {**os.environ, "PYTHONPATH": str(ROOT), "XLA_PYTHON_CLIENT_PREALLOCATE": "false"}
+    argv = ["robustness", "--n", "64", "--out", "r.json", "--no-progress", "--local-processes", "2"]
+    proc = subprocess.Popen([sys.executable, "-m", "experiments", *argv], cwd=tmp_path, env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)  # fmt: skip
+    time.sleep(6.0)  # the workers are importing, compiling or simulating
+    assert proc.poll() is None
+    os.killpg(proc.pid, signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    assert "Traceback" not in err and len(err.strip().splitlines()) == 1, err
+    assert "interrupted" in err

@@ -159,3 +159,56 @@ def test_killed_tuning_resumes_bit_for_bit(tmp_path):
     assert result["n_sims"] == [8 * grad, 8 * grad // 4 * 4]
     assert len(result["cma_history"]) == 8 * grad // 4
     _no_temporaries(killed)
+
+
+STUDY = ["-m", "experiments", "tune-study", "--json", "s.json", "--seeds", "2", "--problems",
+         "nominal_pd_mu", "--methods", "random", "--budget-scale", "0.02",
+         "--reference-factor", "0", "--price", "model", "--no-progress"]  # fmt: skip
+
+
+def _study_runs(folder: Path) -> list:
+    """The runs of the study in ``folder`` without their wall clocks."""
+    data = json.loads((folder / "s.json").read_text())
+    runs = data["problems"]["nominal_pd_mu"]["methods"]["random"]["runs"]
+    return [{k: [[row[0], row[2]] for row in v] if k == "trace" else v
+             for k, v in r.items() if k != "wall_s"} for r in runs]  # fmt: skip
+
+
+def _kill_group_after_write(args, folder, cache, watched, delay: float) -> bool:
+    """Start ``args`` in a session of its own; once one of the ``watched`` files (a glob) is
+    written, wait ``delay`` s and SIGKILL the whole group (launcher and workers alike)."""
+    env = {**os.environ, "JAX_COMPILATION_CACHE_DIR": str(cache),
+           "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS": "0", "PYTHONPATH": str(ROOT),
+           "XLA_PYTHON_CLIENT_PREALLOCATE": "false"}  # fmt: skip
+    proc = subprocess.Popen([sys.executable, *args], cwd=folder, env=env,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                            start_new_session=True)  # fmt: skip
+    deadline = time.monotonic() + TIMEOUT
+    while not list(folder.glob(watched)) and proc.poll() is None:
+        assert time.monotonic() < deadline, "nothing written in time"
+        time.sleep(0.005)
+    time.sleep(delay)
+    running = proc.poll() is None
+    if running:
+        os.killpg(proc.pid, signal.SIGKILL)
+    proc.communicate(timeout=TIMEOUT)
+    return running
+
+
+@pytest.mark.slow
+def test_killed_tune_study_resumes_with_another_process_count(tmp_path):
+    """tune-study killed (SIGKILL to every process) after its first run was saved, then
+    resumed with the other process count: one process after two, two after one. The runs
+    equal an uninterrupted study's, and no part file or temporary is left."""
+    cache = tmp_path / "jax_cache"
+    whole = _reference(tmp_path, STUDY)
+    rng = random.Random(23)
+    for first, then, watched in ((["--local-processes", "2"], [], "s.process*-of-2.json"),
+                                 ([], ["--local-processes", "2"], "s.json")):  # fmt: skip
+        folder = tmp_path / f"killed{len(first)}"
+        folder.mkdir()
+        _kill_group_after_write([*STUDY, *first], folder, cache, watched, rng.uniform(0, 0.5))
+        _complete([*STUDY, *then, "--resume"], folder, cache)
+        assert _study_runs(folder) == _study_runs(whole), first
+        assert not list(folder.glob("s.process*")), sorted(os.listdir(folder))
+        _no_temporaries(folder)

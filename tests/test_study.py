@@ -323,10 +323,11 @@ def test_reference_runs_are_all_kept_in_j_star():
 
 
 @pytest.mark.slow
-def test_lockstep_runs_are_the_separate_runs_bit_for_bit(short):
+def test_lockstep_runs_are_the_separate_runs(short):
     """Searches side by side (one batched call per round, rows of finished runs padded) take
-    the steps each takes alone: the same points, J and histories; two CMA-ES-based runs in
-    one stream do not draw from each other's generator."""
+    the steps each takes alone: the same points and populations, J to rounding (XLA may
+    compile a wider batch's rows with other fused kernels: measured up to 1 ulp); two
+    CMA-ES-based runs in one stream do not draw from each other's generator."""
     objective, z0 = short
     methods = [
         tu.GuidedSearch(popsize=8, n_line=4, seed=1, memory=10),
@@ -337,8 +338,13 @@ def test_lockstep_runs_are_the_separate_runs_bit_for_bit(short):
     alone = [tu.search(objective, z0, 64, m, progress=False) for m in methods]
     together = tu.search_lockstep(objective, z0, 64, methods, progress=False)
     for a, b in zip(alone, together):
-        assert a.method == b.method
-        _same(a, b)
+        assert a.method == b.method and a.n_sims == b.n_sims
+        np.testing.assert_allclose(b.z, a.z, rtol=1e-12, atol=1e-14)
+        assert b.J == pytest.approx(a.J, rel=1e-12)
+        assert [r["n_sims"] for r in b.history] == [r["n_sims"] for r in a.history]
+        for key in ("J", "best_J", "rmse", "rmsv_V"):
+            got, want = [r[key] for r in b.history], [r[key] for r in a.history]
+            np.testing.assert_allclose(got, want, rtol=1e-12)
     # the runs end at different rounds (the gradient runs pay for gradients): padding was used
     assert len({len(r.history) for r in together}) > 1
 
@@ -349,3 +355,29 @@ def test_lockstep_refuses_mismatched_checkpoints(short):
         tu.search_lockstep(objective, z0, 96, [tu.CMAES(), tu.RandomSearch()], checkpoints=[None])
     with pytest.raises(ValueError, match=r"methods = \[\]"):
         tu.search_lockstep(objective, z0, 96, [])
+
+
+@pytest.mark.slow
+def test_tune_study_resume_reuses_part_files_of_another_process_count(tmp_path, monkeypatch):
+    """A two-process study killed after its processes wrote their part files, resumed with
+    one process: the finished runs are taken from the part files (none is rerun), the study
+    file holds them, and no part file is left."""
+    from experiments import cli
+
+    monkeypatch.chdir(tmp_path)
+    argv = ["tune-study", "--json", "s.json", "--seeds", "1", "--problems", "nominal_pd_mu",
+            "--methods", "random", "--budget-scale", "0.02", "--reference-factor", "0",
+            "--price", "model", "--no-progress"]  # fmt: skip
+    assert cli.main(argv) == 0
+    whole = json.loads((tmp_path / "s.json").read_text())["problems"]["nominal_pd_mu"]
+    setting = {"budget": whole["budget"]["sims"], "price": whole["gradient_price"]["sims"],
+               "chatter": 0.0}  # fmt: skip
+    part = {"problems": {"nominal_pd_mu": {**setting, "methods": whole["methods"]}}}
+    fj.write_json_atomic(tmp_path / "s.process1-of-2.json", part)
+    fj.write_json_atomic(tmp_path / "s.process0-of-2.json", {"problems": {}})
+    (tmp_path / "s.json").unlink()
+    monkeypatch.setattr(tu, "run_method", lambda *a, **k: pytest.fail("a finished run reran"))
+    assert cli.main([*argv, "--resume"]) == 0
+    again = json.loads((tmp_path / "s.json").read_text())["problems"]["nominal_pd_mu"]
+    assert again["methods"]["random"]["runs"] == whole["methods"]["random"]["runs"]
+    assert sorted(p.name for p in tmp_path.glob("s.process*")) == []

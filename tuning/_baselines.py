@@ -418,9 +418,12 @@ def search_lockstep(
     the same ``budget``: at each round, the populations of every run not yet done are
     evaluated in ONE batched call (as wide as all the runs' populations together, the rows of
     the runs already done filled with copies, so one executable serves every round), then
-    each run takes its rows. Each run is the run :func:`search` makes with that method, bit
-    for bit (the rows of a batched call do not depend on each other; tested), and keeps its
-    own checkpoint (``checkpoints``: a path or None per method; ``resume`` continues each).
+    each run takes its rows. Each run is the run :func:`search` makes with that method: the
+    rows of a batched call do not depend on each other, so the same points and J to rounding
+    (bit for bit where XLA compiles the wider batch's rows with the same kernels, as for the
+    three 16-member searches of ``flexjax tune``; up to 1 ulp measured elsewhere; tested).
+    Each run keeps its own checkpoint (``checkpoints``: a path or None per method; ``resume``
+    continues each).
 
     A run's ``wall_s`` (and its history's) is what it is charged: its own gradients plus, of
     each batched call, the share of its rows among the rows of the runs not yet done.
