@@ -227,6 +227,19 @@ def run(args) -> int:
         same = entry is not None and entry.get("budget", {}).get("sims") == prob.budget
         same = same and entry.get("gradient_price", {}).get("sims") == price["sims"]
         if not same or entry.get("chatter_weight", 0.0) != args.chatter_weight:
+            if (
+                args.resume
+                and entry is not None
+                and any(_runs_of(entry, m) for m in entry.get("methods", {}))
+            ):  # its runs were made with another budget, price or chatter weight
+                raise ValueError(
+                    f"--json {path}: its {name} runs were made with another setting (budget "
+                    f"{entry.get('budget', {}).get('sims')} sims, gradient price "
+                    f"{entry.get('gradient_price', {}).get('sims')}, chatter weight "
+                    f"{entry.get('chatter_weight', 0.0)}; now {prob.budget}, {price['sims']}, "
+                    f"{args.chatter_weight}); allowed: --resume with the same --budget-scale, "
+                    "--price and --chatter-weight, or no --resume to start over"
+                )
             entry = {"methods": {}}
         entry.update(
             dimension=prob.dimension,

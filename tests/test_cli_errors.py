@@ -422,3 +422,17 @@ def test_ctrl_c_to_the_launcher_is_one_line(tmp_path):
     assert proc.returncode == 130, err
     assert "Traceback" not in err and len(err.strip().splitlines()) == 1, err
     assert "interrupted" in err
+
+
+def test_tune_study_resume_with_another_budget_is_refused(work, capsys, no_simulation):
+    runs = [{"seed": 0, "J": 1.5}]
+    entry = {"budget": {"sims": 999}, "gradient_price": {"sims": 13}, "chatter_weight": 0.0,
+             "methods": {"random": {"runs": runs}}}  # fmt: skip
+    fj.write_json_atomic(work / "s.json", {"problems": {"nominal_pd_mu": entry}})
+    before = (work / "s.json").read_bytes()
+    argv = ["tune-study", "--json", "s.json", "--resume", "--seeds", "1", "--price", "model",
+            "--problems", "nominal_pd_mu", "--methods", "random"]  # fmt: skip
+    line = error_line(argv, capsys)
+    assert "--json s.json: its nominal_pd_mu runs were made with another setting" in line
+    assert "budget 999 sims" in line and "no --resume to start over" in line
+    assert (work / "s.json").read_bytes() == before
