@@ -119,19 +119,12 @@ def add_processes(parser: argparse.ArgumentParser) -> None:
 CLUSTER = ("--coordinator", "--num-processes", "--process-id")
 
 
-def _cores() -> int:
-    """The cores this process may run on."""
-    if hasattr(os, "sched_getaffinity"):
-        return len(os.sched_getaffinity(0))
-    return os.cpu_count() or 1
-
-
 def check_processes(args: argparse.Namespace) -> None:
     """``ValueError`` naming the option unless the options of :func:`add_processes` fit
     together: the three of a cluster run all or none, a process id below their number,
     --local-processes alone."""
     given = [o for o in CLUSTER if getattr(args, o[2:].replace("-", "_")) is not None]
-    cores = _cores()
+    cores = fj.available_cores()
     if args.local_processes is not None and args.local_processes > cores:
         raise ValueError(
             f"--local-processes {args.local_processes}: this machine has {cores} core(s), and "

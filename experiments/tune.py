@@ -162,13 +162,14 @@ def run_tune(opts: Options) -> dict:
     if known:  # checkpoints are checked with the price they were charged, before any run
         objective = objective.replace(gradient_price=known["sims"])
     cmaes = tu.CMAES(popsize=opts.popsize, seed=opts.seed)
+    first = (("tuned", method_of(opts, objective)), ("cmaes", cmaes))
+    searching = opts.method != "gradient"  # else CMA-ES's budget is the gradient's spend
     if opts.resume:  # every checkpoint checked (method, settings, budget) before any run
-        searching = opts.method != "gradient"  # else CMA-ES's budget is the gradient's spend
-        for name, method in (("tuned", method_of(opts, objective)), ("cmaes", cmaes)):
+        for name, method in first:
             budget = opts.budget if searching else None
             tu.check_checkpoint(directory / CHECKPOINTS[name], objective, z0, method, budget=budget)
-    if opts.method != "gradient":  # every search's budget pays for its first population
-        for method in (method_of(opts, objective), cmaes):
+    if searching:  # every search's budget pays for its first population
+        for _, method in first:
             tu.check_budget(objective, z0, opts.budget, method)
     if opts.price == "measured":
         objective, price = tu.priced(objective, z0)

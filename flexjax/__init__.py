@@ -34,6 +34,7 @@ from ._io import config_to_dict as config_to_dict
 from ._io import load_json as load_json
 from ._io import params_from_dict as params_from_dict
 from ._io import params_to_dict as params_to_dict
+from ._launch import available_cores as available_cores
 from ._launch import local_coordinator as local_coordinator
 from ._launch import run_local_processes as run_local_processes
 from ._metrics import DIVERGED as DIVERGED

@@ -24,6 +24,13 @@ JOIN_S = 5.0  # how long to wait for the rest of a stopped process's output
 QUIET = ("[Gloo]",)  # lines of the collectives library, not passed through
 
 
+def available_cores() -> int:
+    """The cores this process may run on (its CPU affinity where the system has one)."""
+    if hasattr(os, "sched_getaffinity"):
+        return len(os.sched_getaffinity(0))
+    return os.cpu_count() or 1
+
+
 def local_coordinator() -> str:
     """``127.0.0.1:PORT`` with a port that is free now (loopback only)."""
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:

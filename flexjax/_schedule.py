@@ -32,7 +32,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ._params import Gains, ScheduledGains
-from ._pytree import describe_range
+from ._pytree import describe_range, is_integer
 
 KINDS = ("time", "contact")
 _METADATA = {f.name: f.metadata for f in dataclasses.fields(Gains)}
@@ -161,8 +161,7 @@ class Schedule(ScheduledGains):
     @classmethod
     def uniform(cls, n_knots: int, horizon: float = 10.0, gains: Gains | None = None, **knots):
         """:meth:`over_time` with ``n_knots`` knots evenly spaced over [0, ``horizon``] s."""
-        whole = isinstance(n_knots, (int, np.integer)) and not isinstance(n_knots, bool)
-        if not (whole and n_knots >= 1):
+        if not (is_integer(n_knots) and n_knots >= 1):
             raise ValueError(f"n_knots = {n_knots!r}; allowed: an integer >= 1")
         n_knots = int(n_knots)
         times = np.linspace(0.0, horizon, n_knots) if n_knots > 1 else np.zeros(1)

@@ -58,13 +58,16 @@ TUNING = textwrap.dedent(
 TUNING_CHECKPOINTS = ("tuned.npz", "cmaes.npz")
 
 
-def _start(args: list[str], folder: Path, cache: Path) -> subprocess.Popen:
+def _start(args: list[str], folder: Path, cache: Path, session: bool = False) -> subprocess.Popen:
+    """``python args`` in ``folder`` with the shared compilation cache (``session``: in a
+    process group of its own, so that it and the processes it starts can be killed at once)."""
     env = {**os.environ, "JAX_COMPILATION_CACHE_DIR": str(cache),
            "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS": "0",
            "JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES": "0",
            "XLA_PYTHON_CLIENT_PREALLOCATE": "false", "PYTHONPATH": str(ROOT)}  # fmt: skip
     return subprocess.Popen([sys.executable, *args], cwd=folder, env=env,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)  # fmt: skip
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                            start_new_session=session)  # fmt: skip
 
 
 def _stamps(folder: Path, names) -> tuple:
@@ -177,12 +180,7 @@ def _study_runs(folder: Path) -> list:
 def _kill_group_after_write(args, folder, cache, watched, delay: float) -> bool:
     """Start ``args`` in a session of its own; once one of the ``watched`` files (a glob) is
     written, wait ``delay`` s and SIGKILL the whole group (launcher and workers alike)."""
-    env = {**os.environ, "JAX_COMPILATION_CACHE_DIR": str(cache),
-           "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS": "0", "PYTHONPATH": str(ROOT),
-           "XLA_PYTHON_CLIENT_PREALLOCATE": "false"}  # fmt: skip
-    proc = subprocess.Popen([sys.executable, *args], cwd=folder, env=env,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
-                            start_new_session=True)  # fmt: skip
+    proc = _start(args, folder, cache, session=True)
     deadline = time.monotonic() + TIMEOUT
     while not list(folder.glob(watched)) and proc.poll() is None:
         assert time.monotonic() < deadline, "nothing written in time"

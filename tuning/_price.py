@@ -41,12 +41,6 @@ def cache_path() -> Path:
     return fj.cache_root() / PRICES_FILE
 
 
-def _cores() -> int:
-    if hasattr(os, "sched_getaffinity"):
-        return len(os.sched_getaffinity(0))
-    return os.cpu_count() or 1
-
-
 def machine() -> dict:
     """What the price depends on beside the problem: CPU model, cores, JAX, backend."""
     model = platform.processor() or platform.machine()
@@ -59,7 +53,7 @@ def machine() -> dict:
         pass
     return {
         "cpu": model,
-        "cores": _cores(),
+        "cores": fj.available_cores(),
         "jax": jax.__version__,
         "backend": jax.default_backend(),
     }
