@@ -80,5 +80,7 @@ from ._surfaces import get_surface as get_surface
 from ._surfaces import register_surface as register_surface
 from ._surfaces import surface_names as surface_names
 from ._trajectory import desired_trajectory as desired_trajectory
+from ._zeros import known_zeros as known_zeros
+from ._zeros import pin_zeros as pin_zeros
 
 __version__ = "0.1.0"

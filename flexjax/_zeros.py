@@ -37,3 +37,22 @@ def known_zeros(params: Params) -> tuple[str, ...]:
         if _concrete_zero(getattr(params.plant, name))
         and _concrete_zero(getattr(params.nominal, name))
     )
+
+
+def pin_zeros(params: Params, zeros: tuple[str, ...]) -> Params:
+    """``params`` with the terms ``zeros`` (names of :data:`TERMS`) set to a concrete zero
+    in the plant and the nominal model, so that a traced copy of ``params`` (inside
+    ``jax.jit`` of a function of the parameters) still leaves those terms out of the scan.
+
+    For a caller that knows them zero, e.g. from :func:`known_zeros` of the concrete
+    parameters before the trace (``tuning.Objective`` does this: g and alpha are never
+    tuned). A name outside :data:`TERMS` raises ``ValueError``."""
+    unknown = [name for name in zeros if name not in TERMS]
+    if unknown:
+        raise ValueError(f"zeros = {zeros!r}; allowed: names from {list(TERMS)}")
+    if not zeros:
+        return params
+    fields = {name: np.float64(0.0) for name in zeros}
+    return params.replace(
+        plant=params.plant.replace(**fields), nominal=params.nominal.replace(**fields)
+    )

@@ -1,7 +1,6 @@
 """The hybrid stick-slip plant (``Config.integration="hybrid"``, the default): its order of
 convergence, its limit on the closed loop, its gradients, and the paper integration kept."""
 
-import hashlib
 import json
 from pathlib import Path
 
@@ -165,19 +164,31 @@ def test_default_is_converged_and_within_reach_of_the_paper_integration():
 
 
 @pytest.mark.parametrize("surface", fj.SURFACES)
-def test_paper_integration_reproduces_the_earlier_runs_bit_for_bit(surface):
+def test_paper_integration_reproduces_the_earlier_runs(surface):
     """Config(integration="paper") is the integration Table III was first reproduced with:
-    its metrics (as float hex) and a hash of every series equal those of the code before the
-    hybrid plant (tests/data/paper_integration.json, written by that code)."""
+    its metrics, and the sum, sum of squares and largest magnitude of every series, equal
+    those of the code before the hybrid plant (tests/data/paper_integration.json: metrics
+    written by that code; the series summaries written on JAX 0.10.2 where the series still
+    hashed to that code's digest) to 1e-12 relative. Bit for bit holds within one JAX
+    version only: XLA 0.12 rounds the same model differently in the last bits (2 ulp of
+    e_p_deg)."""
     want = json.loads((ROOT / "tests" / "data" / "paper_integration.json").read_text())[surface]
     result = fj.simulate(fj.preset("paper"), fj.Config(surface=surface, integration="paper"))
     for name, value in want["metrics"].items():
-        assert float(getattr(result.metrics, name)).hex() == value, name
-    digest = hashlib.sha256()
-    for name in want["series"]:
+        expected = float.fromhex(value)
+        got = float(getattr(result.metrics, name))
+        assert abs(got - expected) <= 1e-12 * abs(expected), (name, got, expected)
+    for name, summary in want["series_summary"].items():
         values = np.asarray(getattr(result.series, name), dtype=np.float64)
-        digest.update(np.ascontiguousarray(values).tobytes())
-    assert digest.hexdigest() == want["series_sha256"]
+        scale = float.fromhex(summary["max_abs"])
+        got = {
+            "sum": (values.sum(), scale * values.size),
+            "sum_sq": ((values * values).sum(), scale * scale * values.size),
+            "max_abs": (np.abs(values).max(), scale),
+        }
+        for key, (value, size) in got.items():
+            expected = float.fromhex(summary[key])
+            assert abs(value - expected) <= 1e-12 * max(size, 1e-300), (name, key, value)
 
 
 def _cost(base, config):

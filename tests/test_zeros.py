@@ -63,3 +63,32 @@ def test_gradient_in_g_at_zero_is_that_of_the_full_model():
     one_sided = (float(rmse(h)) - float(rmse(0.0))) / h  # error O(h), far below 1 %
     assert grad != 0.0
     assert grad == pytest.approx(one_sided, rel=1e-2)
+
+
+def test_the_objective_pins_the_zeros_of_its_scenarios():
+    """tuning.Objective's compiled programs take the scenarios traced; it pins the zeros found
+    in the concrete scenarios, so its population leaves the 13 cos per sample out, and gives
+    J and the gradient of the full model to rounding. Scenarios with gravity keep the term."""
+    import tuning as tu
+
+    space = tu.Space.create()
+    objective = tu.Objective(space, CONFIG.replace(fractional="soe"), fj.preset("paper"))
+    z = np.asarray(space.from_params(fj.preset("paper")))
+    Z = np.stack([z, z + 0.05])
+    shared = objective.jitted.shared
+    assert objective.jitted.zeros == ("g", "alpha")
+    lean, full = (
+        shared.population.lower(Z, objective.params, zeros=k) for k in [("g", "alpha"), ()]
+    )
+    assert "cosine" not in lean.as_text() and "cosine" in full.as_text()
+    J_lean = np.asarray(shared.population(Z, objective.params, zeros=("g", "alpha"))[0])
+    J_full = np.asarray(shared.population(Z, objective.params, zeros=())[0])
+    np.testing.assert_allclose(J_lean, J_full, rtol=1e-12, atol=0)
+    _, g_lean, _ = objective.jitted.value_and_grad(z)
+    _, g_full, _ = shared.value_and_grad(z, objective.params, zeros=())
+    np.testing.assert_allclose(np.asarray(g_lean), np.asarray(g_full), rtol=1e-9, atol=1e-12)
+    heavy = fj.preset("paper")
+    heavy = heavy.replace(plant=heavy.plant.replace(g=9.8), nominal=heavy.nominal.replace(g=9.8))
+    assert objective.replace(params=heavy).jitted.zeros == ("alpha",)
+    with pytest.raises(ValueError, match="allowed: names from"):
+        fj.pin_zeros(heavy, ("gravity",))

@@ -323,11 +323,11 @@ class Jitted:
         def counted(name):
             fn = getattr(objective, name)
 
-            def traced(z, params):
+            def traced(z, params, zeros=()):
                 self.traces[name] += 1
-                return fn(z, params)
+                return fn(z, fj.pin_zeros(params, zeros))
 
-            return jax.jit(traced)
+            return jax.jit(traced, static_argnames="zeros")
 
         self.value = counted("value")
         self.value_and_grad = counted("value_and_grad")
@@ -352,10 +352,15 @@ class BoundJitted:
 
     def __init__(self, shared: Jitted, params: fj.Params):
         self.shared, self.params = shared, params
-        self.value = functools.partial(shared.value, params=params)
-        self.value_and_grad = functools.partial(shared.value_and_grad, params=params)
-        self.population = functools.partial(shared.population, params=params)
-        self.gradients = functools.partial(shared.gradients, params=params)
+        # the terms known to vanish (g = alpha = 0 with the preset), found from the concrete
+        # scenarios here and pinned inside the trace, so the compiled loop leaves them out as
+        # flexjax.simulate does (the tuner never tunes g or alpha)
+        self.zeros = fj.known_zeros(params)
+        bound = dict(params=params, zeros=self.zeros)
+        self.value = functools.partial(shared.value, **bound)
+        self.value_and_grad = functools.partial(shared.value_and_grad, **bound)
+        self.population = functools.partial(shared.population, **bound)
+        self.gradients = functools.partial(shared.gradients, **bound)
 
     @property
     def traces(self) -> dict:
