@@ -34,6 +34,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import sys
+import threading
 from pathlib import Path
 
 import numpy as np
@@ -142,6 +143,42 @@ def check_directory(directory: Path) -> None:
         fj.check_checkpoint(directory / name, what=f"--out-dir ({name})")
 
 
+def _reports(space, z, base, held_out, config, *, series: bool = False):
+    """The reports of one gain set: nominal metrics, held-out metrics, step checks (and,
+    with ``series``, its nominal series)."""
+    reports = (
+        tu.evaluate(space, z, base, config),
+        tu.evaluate(space, z, held_out, config),
+        tu.step_check(space, z, base, config),
+    )
+    tu.series_of(space, z, base, config)  # the transients' program, compiled here
+    return reports
+
+
+class Ahead:
+    """``fn(*args)`` started now in a daemon thread; ``result()`` waits for it (and raises
+    what it raised). A daemon thread: Ctrl-C of the main thread is not held up by it."""
+
+    def __init__(self, fn, *args):
+        self._out: list = []
+
+        def target():
+            try:
+                self._out.append((True, fn(*args)))
+            except BaseException as exc:  # noqa: BLE001 - handed to the caller of result()
+                self._out.append((False, exc))
+
+        self._thread = threading.Thread(target=target, daemon=True)
+        self._thread.start()
+
+    def result(self):
+        self._thread.join()
+        ok, value = self._out[0]
+        if not ok:
+            raise value
+        return value
+
+
 def run_tune(opts: Options) -> dict:
     """Tune, run the baselines at the same budget, evaluate all four gain sets; returns the
     results (what ``tune.json`` holds). The output folder and (``resume``) the checkpoints
@@ -158,7 +195,10 @@ def run_tune(opts: Options) -> dict:
     objective = objective_of(opts, space, base, config)
     z0 = space.from_params(base)
     price = {"sims": objective.gradient_sims, "source": "model"}
-    known = tu.cached_price(objective) if opts.price == "measured" else None
+    # the price is measured on the population program the searches run: as wide as the
+    # three searches side by side (the plain gradient runs two)
+    width = opts.popsize * (2 if opts.method == "gradient" else 3)
+    known = tu.cached_price(objective, popsize=width) if opts.price == "measured" else None
     if known:  # checkpoints are checked with the price they were charged, before any run
         objective = objective.replace(gradient_price=known["sims"])
     cmaes = tu.CMAES(popsize=opts.popsize, seed=opts.seed)
@@ -172,10 +212,15 @@ def run_tune(opts: Options) -> dict:
         for _, method in first:
             tu.check_budget(objective, z0, opts.budget, method)
     if opts.price == "measured":
-        objective, price = tu.priced(objective, z0)
+        objective, price = tu.priced(objective, z0, popsize=width)
         price["source"] = "measured"
     settings = method_of(opts, objective)
     directory.mkdir(parents=True, exist_ok=True)
+    ranges = tu.robust_ranges(base, opts.uncertainty)
+    held = tu.held_out_batch(base, opts.n_held_out, ranges=ranges)
+    # Table II's reports do not depend on the search: they run (and compile the report
+    # programs the tuned sets reuse) beside it, on the core the search leaves idle
+    table_ii = Ahead(_reports, space, z0, base, held.params, exact_config)
     start_from = dict(resume=opts.resume, progress=opts.progress)
 
     random_search = tu.RandomSearch(popsize=opts.popsize, seed=opts.seed)
@@ -203,25 +248,27 @@ def run_tune(opts: Options) -> dict:
 
     points = {"paper": z0, "tuned": tuned.z, "cmaes": cma.z, "random": rnd.z}
     tuning_J = {
-        "paper": float(objective.jitted.value(z0)[0]),
+        # on the searches' own population program (no program of its own to compile)
+        "paper": float(objective.jitted.population(np.repeat(z0[None], width, axis=0))[0][0]),
         "tuned": tuned.J,
         "cmaes": cma.J,
         "random": rnd.J,
     }
-    ranges = tu.robust_ranges(base, opts.uncertainty)
-    held = tu.held_out_batch(base, opts.n_held_out, ranges=ranges)
     results = {"run": _run_record(opts, config, exact_config, objective, settings=settings)}
     results["run"]["gradient_price"] = price
     results["run"]["lockstep"] = [m.name for m in searches]  # one stream, one clock
     results["held_out"] = {}
     results["step_check"] = {}
     for method, z in points.items():
-        nominal = tu.evaluate(space, z, base, exact_config)
+        if method == "paper":
+            nominal, held_out, steps = table_ii.result()
+        else:
+            nominal, held_out, steps = _reports(space, z, base, held.params, exact_config)
         nominal["params"] = space.values_float(z)
         nominal["lyapunov"] = _lyapunov_ok(space, z, base)
         results[method] = nominal
-        results["held_out"][method] = tu.evaluate(space, z, held.params, exact_config)
-        results["step_check"][method] = tu.step_check(space, z, base, exact_config)
+        results["held_out"][method] = held_out
+        results["step_check"][method] = steps
     if opts.mode == "robust":
         train = tu.training_batch(base, opts.n_train, seed=opts.seed, ranges=ranges)
         results["training"] = {

@@ -293,8 +293,8 @@ def simulate_batch(
     )  # fmt: skip
     treedef = jax.tree_util.tree_structure(params)
 
-    def compiled():
-        return _compiled(axes_key, treedef, config, series, known_zeros(params))
+    def compiled():  # results come back as NumPy arrays: never differentiated
+        return _compiled(axes_key, treedef, config.primal(), series, known_zeros(params))
 
     def template():  # the shapes of one chunk's result, traced only to check a checkpoint
         return jax.eval_shape(compiled(), _take(params, axes_key, np.zeros(chunk_size, int)))
@@ -344,7 +344,8 @@ def simulate_vmap(params: Params, config: Config | None = None, *, series: bool 
     )
     leaves, treedef = jax.tree_util.tree_flatten(params)
     top_level = not any(isinstance(leaf, jax.core.Tracer) for leaf in leaves)
-    return _compiled(axes_key, treedef, config, series, known_zeros(params), top_level)(params)
+    compiled = config.primal() if top_level else config  # concrete: never differentiated
+    return _compiled(axes_key, treedef, compiled, series, known_zeros(params), top_level)(params)
 
 
 class BatchProgram:
@@ -362,7 +363,9 @@ class BatchProgram:
         self.treedef = jax.tree_util.tree_structure(params)
         self.config, self.chunk_size, self.series = config, chunk_size, series
         self.devices = devices
-        self.function = _compiled(self.axes_key, self.treedef, config, series, known_zeros(params))
+        self.function = _compiled(
+            self.axes_key, self.treedef, config.primal(), series, known_zeros(params)
+        )
         start = time.perf_counter()
         lowered = self.function.lower(self.place(params))
         traced = time.perf_counter()

@@ -74,6 +74,9 @@ class Config:
         block_size: samples per block of the scan: GL sums over samples older than the block
             are one matrix product per block; also the checkpointing unit of reverse mode.
         remat: checkpoint each block for reverse-mode differentiation (bounded memory).
+            Only a call that can be differentiated compiles the checkpoints: ``simulate`` and
+            ``simulate_vmap`` on concrete parameters and every ``simulate_batch`` compile
+            without them (:meth:`primal`: the same values to rounding, ~1/3 less compile).
         remat_groups: with ``remat``, also checkpoint groups of ~sqrt(n_blocks) blocks:
             reverse mode then stores ~2 sqrt(n_blocks) block states instead of n_blocks (for
             full-memory GL on 64 scenarios: 341 MiB instead of 1.1 GB) and replays the loop
@@ -196,6 +199,13 @@ class Config:
     def n_history(self) -> int:
         """Effective GL history length in samples."""
         return self.n_samples if self.history_length is None else self.history_length
+
+    def primal(self) -> Config:
+        """This config as a call that is never reverse-differentiated compiles it: without
+        the block checkpoints (they only bound reverse mode's memory; a checkpoint is an
+        optimisation barrier that XLA compiles around: measured 3.1 -> 2.0 s for one 10 s
+        PD^mu program, run time unchanged, results equal to rounding)."""
+        return self if not self.remat else self.replace(remat=False)
 
     def replace(self, **changes) -> Config:
         """A copy with some fields changed (validated)."""

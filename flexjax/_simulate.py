@@ -337,4 +337,6 @@ def simulate(params: Params, config: Config | None = None, *, series: bool = Tru
         series_values=len(Series._fields) if series else 0,
         knots=n_knots(params.gains),
     )
-    return _run_jit(params, config, series, known_zeros(params))
+    traced = any(isinstance(leaf, jax.core.Tracer) for leaf in jax.tree.leaves(params))
+    compiled = config if traced else config.primal()  # concrete: never differentiated
+    return _run_jit(params, compiled, series, known_zeros(params))

@@ -93,7 +93,7 @@ def test_second_batch_of_same_size_does_not_recompile():
     import jax
 
     treedef = jax.tree_util.tree_structure(first.params)
-    compiled = fj._batch._compiled(axes_key, treedef, config, False, ("g", "alpha"))
+    compiled = fj._batch._compiled(axes_key, treedef, config.primal(), False, ("g", "alpha"))
     before = compiled._cache_size()
     fj.simulate_batch(second, config)
     assert compiled._cache_size() == before == 1
@@ -111,7 +111,7 @@ def test_one_compile_for_batches_of_100_256_and_1000():
     results = [fj.simulate_batch(b, config) for b in batches]
     axes, axes_key, _ = fj.batch_axes(batches[0].params)
     treedef = jax.tree_util.tree_structure(batches[0].params)
-    compiled = fj._batch._compiled(axes_key, treedef, config, False, ("g", "alpha"))
+    compiled = fj._batch._compiled(axes_key, treedef, config.primal(), False, ("g", "alpha"))
     assert compiled._cache_size() == 1
     for batch, result in zip(batches, results):
         assert result.metrics.rmse.shape == (batch.size,)

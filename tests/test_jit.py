@@ -75,3 +75,28 @@ def test_float32_agrees_with_float64_to_measured_tolerance():
         assert abs(a - b) <= tol * abs(a), (name, a, b)
     assert abs(float(m32.t_contact_s) - float(m64.t_contact_s)) <= EXACT.dt
     assert int(m32.status) == int(m64.status) == fj.OK
+
+
+def test_concrete_calls_compile_without_checkpoints_and_agree_with_them():
+    """A call on concrete parameters cannot be differentiated, so it compiles the primal
+    program (Config.primal: no block checkpoints); under a trace the checkpoints stay. The
+    two programs give the same metrics to rounding (1e-12 relative) on every surface."""
+    config = fj.Config(horizon=2.0, t_c=1.0, t_p=1.5, t_steady=1.8)
+    assert (
+        config.remat
+        and config.primal().remat is False
+        and config.primal().primal() == (config.primal())
+    )
+    params = fj.preset("paper")
+    for surface in fj.SURFACES:
+        cfg = config.replace(surface=surface)
+        concrete = fj.simulate(params, cfg, series=False).metrics
+        traced = jax.jit(lambda p, c=cfg: fj.simulate(p, c, series=False).metrics)(params)
+        for name, a, b in zip(fj.Metrics._fields, concrete, traced):
+            np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-12, err_msg=name)
+    cached = fj._simulate._run_jit._cache_size()
+    fj.simulate(params, config.replace(surface="pd"), series=False)
+    key = (params, config.replace(surface="pd").primal(), False, fj.known_zeros(params))
+    assert fj._simulate._run_jit._cache_size() == cached  # the primal program, reused
+    fj._simulate._run_jit(*key)  # and it is the primal one: no new compile
+    assert fj._simulate._run_jit._cache_size() == cached

@@ -64,7 +64,7 @@ def test_priced_measures_once_per_machine_and_shape(tmp_path, monkeypatch):
     z0 = SPACE.from_params(BASE)
     calls = []
 
-    def fake(obj, z, repeats=5):
+    def fake(obj, z, repeats=5, popsize=16):
         calls.append(obj.config.horizon)
         return {"simulation_s": 0.01, "gradient_s": 0.123, "sims": 13}
 
@@ -78,10 +78,14 @@ def test_priced_measures_once_per_machine_and_shape(tmp_path, monkeypatch):
     other = objective.replace(config=SHORT.replace(horizon=0.4))
     tu.priced(other, z0, cache=cache)
     assert calls == [0.3, 0.4] and len(json.loads(cache.read_text())) == 2
+    # so is another population width (flexjax tune prices its searches' 48-wide calls)
+    tu.priced(objective, z0, cache=cache, popsize=48)
+    assert calls == [0.3, 0.4, 0.3] and len(json.loads(cache.read_text())) == 3
+    assert tu.priced(objective, z0, cache=cache, popsize=48)[1]["cached"] is True
     # a damaged cache is measured again and rewritten, never trusted
     cache.write_text("{not json")
     _, record = tu.priced(objective, z0, cache=cache)
-    assert record["cached"] is False and len(calls) == 3
+    assert record["cached"] is False and len(calls) == 4
     assert json.loads(cache.read_text())
 
 
@@ -89,5 +93,10 @@ def test_measured_price_is_the_ratio_of_the_timed_calls():
     objective = tu.Objective(SPACE, SHORT, BASE)
     z0 = SPACE.from_params(BASE)
     out = tu.measure_price(objective, z0, repeats=2)
-    assert out["simulation_s"] > 0 and out["gradient_s"] > 0
+    assert out["simulation_s"] > 0 and out["gradient_s"] > 0 and out["popsize"] == 16
     assert out["sims"] == max(int(np.ceil(out["gradient_s"] / out["simulation_s"])), 1)
+    wide = tu.measure_price(objective, z0, repeats=1, popsize=np.int64(3))
+    assert wide["popsize"] == 3 and wide["sims"] >= 1
+    for bad in (0, True, 2.5):
+        with pytest.raises(ValueError, match="popsize"):
+            tu.measure_price(objective, z0, popsize=bad)

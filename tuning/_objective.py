@@ -170,10 +170,18 @@ class Objective:
         return dataclasses.replace(self, **changes)
 
     # -- one scenario ---------------------------------------------------------------------
-    def scenario_cost(self, z, params: fj.Params):
-        """J_i and the metrics of one scenario (scalar leaves) at ``z``."""
-        m = fj.simulate(self.space.apply(z, params), self.config, series=False).metrics
+    def scenario_cost(self, z, params: fj.Params, config: fj.Config | None = None):
+        """J_i and the metrics of one scenario (scalar leaves) at ``z`` (``config``: default
+        the objective's)."""
+        config = self.config if config is None else config
+        m = fj.simulate(self.space.apply(z, params), config, series=False).metrics
         return self._cost(m), m
+
+    @property
+    def primal_config(self) -> fj.Config:
+        """The config of the programs that reverse mode never runs through (values,
+        populations, forward-mode gradients): without block checkpoints (``Config.primal``)."""
+        return self.config.primal()
 
     def _cost(self, m):
         cost = m.rmse + self.weight * m.rmsv_V
@@ -210,7 +218,8 @@ class Objective:
     def value(self, z, params: fj.Params | None = None):
         """(J, aux) at ``z`` of shape (d,), on ``params`` (default: the objective's)."""
         params = self.params if params is None else params
-        costs, metrics = self._per_scenario(self.scenario_cost, z, params)
+        cost = functools.partial(self.scenario_cost, config=self.primal_config)
+        costs, metrics = self._per_scenario(cost, z, params)
         value, _, aux = self._finish(costs, metrics)
         return value, aux
 
@@ -220,7 +229,7 @@ class Objective:
         if self.mode == "forward":
 
             def fn(z, p):
-                cost, m = self.scenario_cost(z, p)
+                cost, m = self.scenario_cost(z, p, self.primal_config)
                 return cost, (cost, m)
 
             def per(z, p):
@@ -249,7 +258,7 @@ class Objective:
         tuned = self.space.apply(
             jnp.repeat(Z, n, axis=0), jax.tree_util.tree_unflatten(treedef, tiled)
         )
-        m = fj.simulate_vmap(tuned, self.config).metrics
+        m = fj.simulate_vmap(tuned, self.primal_config).metrics
         costs = self._cost(m)
         m = jax.tree.map(lambda a: a.reshape(P, n), m)
         return jax.vmap(self._finish)(costs.reshape(P, n), m)[0::2]

@@ -59,7 +59,7 @@ def machine() -> dict:
     }
 
 
-def price_key(objective) -> str:
+def price_key(objective, popsize: int = POPSIZE) -> str:
     """The cache key of ``objective``'s price on this machine (a hex digest)."""
     shape = {
         "machine": machine(),
@@ -67,7 +67,7 @@ def price_key(objective) -> str:
         "dim": objective.space.dim,
         "n_scenarios": objective.n_scenarios,
         "mode": objective.mode,
-        "popsize": POPSIZE,
+        "popsize": popsize,
     }
     text = json.dumps(shape, sort_keys=True, default=str)
     return hashlib.sha256(text.encode()).hexdigest()[:20]
@@ -79,21 +79,26 @@ def _seconds(fn, arg) -> float:
     return time.perf_counter() - start
 
 
-def measure_price(objective, z, repeats: int = 5) -> dict:
-    """Time a population of :data:`POPSIZE` and one gradient at ``z`` through the objective's
-    compiled calls, alternately (so that other load on the machine meets both), best of
-    ``repeats`` each: ``{"simulation_s", "gradient_s", "sims"}`` (compile excluded)."""
+def measure_price(objective, z, repeats: int = 5, popsize: int = POPSIZE) -> dict:
+    """Time a population of ``popsize`` (default :data:`POPSIZE`; a search that evaluates
+    wider calls passes their width, so the price is measured on the program it runs) and one
+    gradient at ``z`` through the objective's compiled calls, alternately (so that other load
+    on the machine meets both), best of ``repeats`` each: ``{"simulation_s", "gradient_s",
+    "sims", "popsize"}`` (compile excluded; a simulation is one member's share of the call)."""
+    if not fj.is_integer(popsize) or popsize < 1:
+        raise ValueError(f"popsize = {popsize!r}; allowed: an integer >= 1")
+    popsize = int(popsize)
     z = np.asarray(z, dtype=np.float64)
-    Z = np.repeat(z[None], POPSIZE, axis=0)
+    Z = np.repeat(z[None], popsize, axis=0)
     calls = ((objective.jitted.population, Z), (objective.jitted.value_and_grad, z))
     for fn, arg in calls:
         jax.block_until_ready(fn(arg))  # compile and warm
     times = [[_seconds(fn, arg) for fn, arg in calls] for _ in range(repeats)]
     population, gradient = np.min(np.array(times), axis=0)
-    unit = float(population) / (POPSIZE * objective.n_scenarios)
+    unit = float(population) / (popsize * objective.n_scenarios)
     gradient = float(gradient)
     sims = max(math.ceil(gradient / unit), 1)
-    return {"simulation_s": unit, "gradient_s": gradient, "sims": sims}
+    return {"simulation_s": unit, "gradient_s": gradient, "sims": sims, "popsize": popsize}
 
 
 def _read(path: Path) -> dict:
@@ -112,28 +117,35 @@ def _usable(stored) -> bool:
     return isinstance(stored, dict) and isinstance(stored.get("sims"), int) and stored["sims"] >= 1
 
 
-def cached_price(objective, *, cache: bool | str | os.PathLike = True) -> dict | None:
-    """The price this machine measured for ``objective``'s problem shape, or None (no
-    simulation either way: what a resumed run checks its checkpoints with)."""
+def cached_price(
+    objective, *, cache: bool | str | os.PathLike = True, popsize: int = POPSIZE
+) -> dict | None:
+    """The price this machine measured for ``objective``'s problem shape (and population
+    width), or None (no simulation either way: what a resumed run checks its checkpoints
+    with)."""
     path = _cache_file(cache)
-    stored = _read(path).get(price_key(objective)) if path else None
+    stored = _read(path).get(price_key(objective, popsize)) if path else None
     return {**stored, "cached": True, "cache": str(path)} if _usable(stored) else None
 
 
-def priced(objective, z, *, cache: bool | str | os.PathLike = True, repeats: int = 5):
-    """``objective`` with ``gradient_price`` measured on this machine (:func:`measure_price`),
-    read from the cache when this machine has measured this problem shape before.
+def priced(
+    objective, z, *, cache: bool | str | os.PathLike = True, repeats: int = 5,
+    popsize: int = POPSIZE,
+):  # fmt: skip
+    """``objective`` with ``gradient_price`` measured on this machine (:func:`measure_price`
+    with a population of ``popsize``), read from the cache when this machine has measured
+    this problem shape before.
 
     Returns ``(objective, record)``; ``record`` holds the price, its times, whether it came
     from the cache and the cache file. ``cache=False`` measures without reading or writing;
     a path names another cache file."""
     path = _cache_file(cache)
-    record = cached_price(objective, cache=path) if path else None
+    record = cached_price(objective, cache=path, popsize=popsize) if path else None
     if record is None:
-        record = {**measure_price(objective, z, repeats), "machine": machine()}
+        record = {**measure_price(objective, z, repeats, popsize), "machine": machine()}
         if path:
             data = _read(path)
-            data[price_key(objective)] = record
+            data[price_key(objective, popsize)] = record
             path.parent.mkdir(parents=True, exist_ok=True)
             fj.write_json_atomic(path, data)
         record = {**record, "cached": False, "cache": str(path) if path else None}

@@ -105,6 +105,14 @@ COLUMNS = {
     "sims": ("sims/s", ">7", "{:.1f}"),
     "numpy_s*": ("NumPy [s]", ">9", "{:.3f}"),
     "rmse_diff": ("|dRMSE|", ">8", "{:.1e}"),
+    # the widths table
+    "what": ("what", "<28", "{}"),
+    "width": ("width", ">5", "{}"),
+    "run_ms": ("run [ms]", ">9", "{:.2f}"),
+    "vs_plain": ("x plain", ">7", "{:.2f}"),
+    "price_sims": ("price", ">6", "{:.1f}"),
+    "peer_ms": ("peer [ms]", ">9", "{:.2f}"),
+    "vs_peer": ("peer/fj", ">7", "{:.2f}"),
 }
 
 
