@@ -64,6 +64,7 @@ from ._paths import load_npz as load_npz
 from ._plant import PlantState as PlantState
 from ._progress import Progress as Progress
 from ._pytree import is_integer as is_integer
+from ._pytree import is_real as is_real
 from ._scenarios import Batch as Batch
 from ._scenarios import grid as grid
 from ._scenarios import relative_range as relative_range

@@ -18,8 +18,15 @@ import numpy as np
 
 
 def is_integer(value) -> bool:
-    """A Python or NumPy integer, not a bool."""
+    """A Python or NumPy integer, not a bool (the one integer rule of flexjax and tuning)."""
     return isinstance(value, (int, np.integer)) and not isinstance(value, (bool, np.bool_))
+
+
+def is_real(value) -> bool:
+    """A Python or NumPy real number (integers included), not a bool or a string."""
+    return isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(
+        value, (bool, np.bool_)
+    )
 
 
 def bounded(

@@ -22,6 +22,7 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import math
+import os
 import pickle
 import time
 from pathlib import Path
@@ -96,11 +97,11 @@ def _check_method(method, *, popsize: int, positive: tuple[str, ...]) -> None:
     kind = type(method).__name__
     for name, low in (("popsize", popsize), ("seed", 0)):
         value = getattr(method, name)
-        if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < low:
+        if not fj.is_integer(value) or value < low:
             raise ValueError(f"{kind}.{name} = {value!r}; allowed: an integer >= {low}")
     for name in positive:
         value = getattr(method, name)
-        if not (isinstance(value, (int, float, np.number)) and math.isfinite(value) and value > 0):
+        if not (fj.is_real(value) and math.isfinite(value) and value > 0):
             raise ValueError(f"{kind}.{name} = {value!r}; allowed: a finite number > 0")
 
 
@@ -260,7 +261,7 @@ def _check_budget(budget, method, cost: int, gradient: int, n_scenarios: int) ->
     """``ValueError`` naming the method, the budget and the minimum unless ``budget`` pays
     for one population (and the gradient taken before it)."""
     minimum = cost + gradient
-    whole = isinstance(budget, (int, np.integer)) and not isinstance(budget, bool)
+    whole = fj.is_integer(budget)
     if whole and budget >= minimum:
         return
     parts = f"one population of {method.popsize} x {n_scenarios} scenario(s)"
@@ -431,11 +432,24 @@ def search_lockstep(
     methods = list(methods)
     if not methods:
         raise ValueError("methods = []; allowed: one search method or more")
+    for method in methods:
+        if not all(hasattr(method, a) for a in ("popsize", "init", "ask", "tell", "name")):
+            raise ValueError(
+                f"methods: {method!r} is not a search method; allowed: tuning.GuidedSearch, "
+                "RandomSearch, CMAES or GradientCMAES instances"
+            )
     checkpoints = [None] * len(methods) if checkpoints is None else list(checkpoints)
     if len(checkpoints) != len(methods):
         raise ValueError(
             f"checkpoints: {len(checkpoints)} paths for {len(methods)} methods; allowed: one "
             "per method (None: none)"
+        )
+    given = [os.path.realpath(c) for c in checkpoints if c is not None]
+    shared = sorted({c for c in given if given.count(c) > 1})
+    if shared:
+        raise ValueError(
+            f"checkpoints: {shared[0]} is given to more than one run (each would overwrite the "
+            "other's); allowed: one path per run, or None"
         )
     runs = [
         _Run(objective, z0, budget, m, checkpoint=c, resume=resume)

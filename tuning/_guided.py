@@ -31,6 +31,8 @@ from typing import NamedTuple
 
 import numpy as np
 
+import flexjax as fj
+
 from . import _line
 from ._baselines import _check_method
 
@@ -69,11 +71,16 @@ class GuidedSearch:
 
     def __post_init__(self):
         _check_method(self, popsize=1, positive=("step", "shrink", "eta", "decay"))
-        if isinstance(self.memory, bool) or not isinstance(self.memory, int) or self.memory < 0:
+        if not fj.is_integer(self.memory) or self.memory < 0:
             raise ValueError(f"GuidedSearch.memory = {self.memory!r}; allowed: an integer >= 0")
-        if not isinstance(self.n_line, int) or not 0 <= self.n_line <= self.popsize:
+        if not fj.is_integer(self.n_line) or not 0 <= self.n_line <= self.popsize:
             raise ValueError(
                 f"GuidedSearch.n_line = {self.n_line!r}; allowed: an integer in [0, popsize]"
+            )
+        if self.memory and self.use_gradient and self.n_line == 0:
+            raise ValueError(
+                f"GuidedSearch.n_line = 0 with memory = {self.memory!r}: a quasi-Newton search "
+                "without line points is random search; allowed: n_line >= 1, or memory = 0"
             )
 
     @property

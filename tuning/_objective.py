@@ -141,18 +141,24 @@ class Objective:
             raise ValueError(f"aggregation {self.aggregation!r}; allowed: {list(AGGREGATIONS)}")
         if self.mode not in MODES:
             raise ValueError(f"mode {self.mode!r}; allowed: {list(MODES)}")
-        for name in ("weight", "tau", "penalty", "cap_weight", "chatter_weight"):
+        for name in ("weight", "tau", "penalty", "cap_weight", "chatter_weight", "alpha"):
             value = getattr(self, name)
-            if not (math.isfinite(value) and value >= 0) or (name == "tau" and value == 0):
-                raise ValueError(f"Objective.{name} = {value!r}; allowed: a finite value > 0")
+            if not fj.is_real(value) or not math.isfinite(value):
+                raise ValueError(
+                    f"Objective.{name} = {value!r}; allowed: a finite real number"
+                    + (" in (0, 1]" if name == "alpha" else " > 0" if name == "tau" else " >= 0")
+                )
+            if value < 0 or (name == "tau" and value == 0):
+                allowed = "> 0" if name == "tau" else ">= 0"
+                raise ValueError(f"Objective.{name} = {value!r}; allowed: a finite value {allowed}")
         if not 0 < self.alpha <= 1:
             raise ValueError(f"Objective.alpha = {self.alpha!r}; allowed: 0 < alpha <= 1")
         price = self.gradient_price
-        if price is not None and (isinstance(price, bool) or int(price) != price or price < 1):
+        if price is not None and (not fj.is_integer(price) or price < 1):
             raise ValueError(
                 f"Objective.gradient_price = {price!r}; allowed: an integer >= 1 or None"
             )
-        if self.rmsv_cap is not None and not self.rmsv_cap > 0:
+        if self.rmsv_cap is not None and not (fj.is_real(self.rmsv_cap) and self.rmsv_cap > 0):
             raise ValueError(f"Objective.rmsv_cap = {self.rmsv_cap!r}; allowed: > 0 or None")
         if _batched(self.params):
             fj.batch_axes(self.params)  # one common batch length (raises otherwise)

@@ -114,7 +114,7 @@ def _cache_file(cache) -> Path | None:
 
 
 def _usable(stored) -> bool:
-    return isinstance(stored, dict) and isinstance(stored.get("sims"), int) and stored["sims"] >= 1
+    return isinstance(stored, dict) and fj.is_integer(stored.get("sims")) and stored["sims"] >= 1
 
 
 def cached_price(

@@ -175,6 +175,7 @@ def run_widths(widths, repeats: int, log=log) -> dict:
         "dtype": "float64",
         "xla_flags": os.environ.get("XLA_FLAGS", ""),
         "load_average": load_average(),
+        "compilation_cache": bool(jax.config.jax_enable_compilation_cache),
         "repeats": repeats,
         "rows": rows,
     }
@@ -198,7 +199,8 @@ def format_widths(result: dict) -> str:
             f"{result['cpu_model']} ({result['cpu_count']} cores, AVX-512 "
             f"{'yes' if result['avx512'] else 'no'}); {result['platform']}, one device; jax "
             f"{result['jax']}, Python {result['python']}; float64; 10 s at T = 1 ms; run = "
-            f"best of {result['repeats']}; load average before {result['load_average']}",
+            f"best of {result['repeats']}; load average before {result['load_average']}; "
+            f"persistent compilation cache {'on' if result['compilation_cache'] else 'off'}",
             "vs_plain: the tuner's population / the same gain sets as simulate_vmap; "
             "price_sims: gradient / one simulation at the same width; vs_peer: the compiled "
             "peer's time / flexjax's (> 1: flexjax faster)",
@@ -215,6 +217,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     enable_x64()
+    # compile times are XLA's, not a load from the persistent cache
+    jax.config.update("jax_enable_compilation_cache", False)
     result = run_widths(args.widths, args.repeats)
     report(format_widths(result), result, args.json)
     return 0

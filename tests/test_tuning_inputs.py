@@ -1,0 +1,78 @@
+"""The tuner's own inputs: one integer rule (a bool is never a count; NumPy integers are
+integers) and one real-number rule, each refusal naming the field before any work."""
+
+import json
+
+import numpy as np
+import pytest
+
+import flexjax as fj
+import tuning as tu
+
+SPACE = tu.Space.create()
+CONFIG = fj.Config(horizon=0.3, t_c=0.1, t_p=0.2, t_steady=0.25, fractional="soe")
+
+
+def test_the_integer_and_real_rules():
+    assert fj.is_integer(3) and fj.is_integer(np.int64(3))
+    assert not fj.is_integer(True) and not fj.is_integer(np.bool_(True)) and not fj.is_integer(3.0)
+    assert fj.is_real(0.1) and fj.is_real(np.float32(0.1)) and fj.is_real(2)
+    assert not fj.is_real("0.1") and not fj.is_real(True) and not fj.is_real(None)
+
+
+@pytest.mark.parametrize("field", ["chatter_weight", "weight", "tau", "penalty", "alpha"])
+@pytest.mark.parametrize("value", ["0.1", True, None, float("nan")])
+def test_objective_names_a_field_that_is_not_a_real_number(field, value):
+    with pytest.raises(ValueError, match=f"Objective.{field} = .*allowed: a finite real number"):
+        tu.Objective(SPACE, CONFIG, fj.preset("paper"), **{field: value})
+
+
+def test_objective_takes_numpy_numbers_and_refuses_a_bool_price():
+    objective = tu.Objective(
+        SPACE,
+        CONFIG,
+        fj.preset("paper"),
+        chatter_weight=np.float64(1e-3),
+        gradient_price=np.int64(9),
+    )
+    assert objective.gradient_sims == 9
+    for price in (True, 9.0, 0):
+        with pytest.raises(ValueError, match="Objective.gradient_price"):
+            tu.Objective(SPACE, CONFIG, fj.preset("paper"), gradient_price=price)
+
+
+def test_guided_search_counts():
+    search = tu.GuidedSearch(memory=np.int64(10), n_line=np.int64(8))  # NumPy integers: taken
+    assert search.name == "quasi-newton"
+    with pytest.raises(ValueError, match="GuidedSearch.n_line = True"):
+        tu.GuidedSearch(n_line=True)
+    with pytest.raises(ValueError, match="GuidedSearch.memory = False"):
+        tu.GuidedSearch(memory=False)
+    with pytest.raises(ValueError, match="quasi-Newton search without line points"):
+        tu.GuidedSearch(n_line=0, memory=10)  # would run random search labelled quasi-newton
+    assert tu.GuidedSearch(n_line=0).name == "guided"  # no memory: a plain guided search
+
+
+def test_lockstep_refuses_what_is_not_a_search_and_a_shared_checkpoint(tmp_path):
+    objective = tu.Objective(SPACE, CONFIG, fj.preset("paper"), gradient_price=5)
+    z0 = SPACE.from_params(fj.preset("paper"))
+    for method in (tu.Settings(), "cma-es"):
+        with pytest.raises(ValueError, match="is not a search method"):
+            tu.search_lockstep(objective, z0, 64, [method], progress=False)
+    same = tmp_path / "run.npz"
+    methods = [tu.RandomSearch(popsize=4), tu.RandomSearch(popsize=4, seed=1)]
+    with pytest.raises(ValueError, match="is given to more than one run"):
+        tu.search_lockstep(
+            objective, z0, 64, methods, checkpoints=[same, str(same)], progress=False
+        )
+    assert not same.exists()
+
+
+def test_a_cached_price_of_true_is_not_a_price(tmp_path):
+    objective = tu.Objective(SPACE, CONFIG, fj.preset("paper"))
+    cache = tmp_path / "prices.json"
+    key = tu._price.price_key(objective)
+    cache.write_text(json.dumps({key: {"sims": True, "simulation_s": 1.0, "gradient_s": 1.0}}))
+    assert tu.cached_price(objective, cache=cache) is None
+    cache.write_text(json.dumps({key: {"sims": 7, "simulation_s": 1.0, "gradient_s": 7.0}}))
+    assert tu.cached_price(objective, cache=cache)["sims"] == 7
