@@ -99,7 +99,10 @@ class Options:
     history: int | None = None  # None: full memory (fractional="soe"); N: GL history
     rmsv_cap: float | None = None
     popsize: int = 16
-    chatter_weight: float = 0.0
+    # J + w * chatter in the search (reported J stays RMSE + RMSV): the smallest weight of the
+    # measured trade-off (docs/data/chatter_tradeoff.json) at which every winner chatters at
+    # most 1.5x Table II's 0.23 V/s and the best J stays within 1e-3 of the run without it
+    chatter_weight: float = 1e-3
     price: str = "measured"
     progress: bool = True
 
@@ -275,6 +278,12 @@ def run_tune(opts: Options) -> dict:
             m: tu.evaluate(space, z, train.params, exact_config) for m, z in points.items()
         }
     results["tuning_objective_J"] = tuning_J
+    # a set chatters when its voltage varies more than CHATTER_FLAG x Table II's
+    limit = tu.CHATTER_FLAG * results["paper"]["chatter_V_per_s"]
+    results["chattering"] = {
+        "limit_V_per_s": limit,
+        **{m: bool(results[m]["chatter_V_per_s"] > limit) for m in points},
+    }
     results["n_sims"] = {
         "paper": 0,
         "tuned": tuned.n_sims,
@@ -331,6 +340,7 @@ def _run_record(opts, config, exact_config, objective, *, settings) -> dict:
         "gradient_mode": objective.mode,
         "cost_model": tu.GRADIENT_COST,
         "rmsv_cap": opts.rmsv_cap,
+        "chatter_weight": objective.chatter_weight,
     }
 
 
@@ -442,7 +452,9 @@ def _add_tuning_arguments(group, d: Options) -> None:
     group.add_argument(
         "--chatter-weight", type=options.nonnegative, default=d.chatter_weight, metavar="S",
         help="add this weight (s) times the chattering measure (total variation of u per "
-        "second, V/s) to J of every scenario (default 0: off)",
+        f"second, V/s) to J of every scenario in the search; the reported J stays RMSE + RMSV "
+        f"(default {d.chatter_weight:g}: keeps the winners' chattering near Table II's at a "
+        "J cost of ~1e-4, docs/tuning.md; 0: J alone)",
     )  # fmt: skip
     options.add_price(group)
     group.add_argument("--quiet", action="store_true", help="no progress lines")

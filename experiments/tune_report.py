@@ -35,6 +35,11 @@ def _priced(run: dict) -> str:
     return "the fixed cost model's charge"
 
 
+def _flag(results: dict, method: str) -> str:
+    """'!' where the set chatters (more than CHATTER_FLAG x Table II's), else ' '."""
+    return "!" if results.get("chattering", {}).get(method) else " "
+
+
 def format_table(results: dict) -> str:
     """The comparison table (nominal scenario, held-out batch, budget, wall time)."""
     run = results["run"]
@@ -65,7 +70,7 @@ def format_table(results: dict) -> str:
             f"{_f(h['rmsv_V'], 6, 3)}/{_f(h['rmsv_V_worst'], 6, 3)} | "
             f"{h['n_diverged']:>3} {h['fraction_regulating']:>4.0%} "
             f"{s['plant']['rel_change']:>7.0e} {_f(s['controller']['J'])} "
-            f"{_f(r.get('chatter_V_per_s'), 5, 2)} "
+            f"{_f(r.get('chatter_V_per_s'), 5, 2)}{_flag(results, m)}"
             f"{results['n_sims'][m]:>6} {'-' if wall is None else f'{wall:.0f}s':>6}"
         )
     lines.append(
@@ -73,7 +78,9 @@ def format_table(results: dict) -> str:
         "dJ(h/2): relative change of nominal J with the plant step halved (must stay <= "
         f"{tu.PLANT_STEP_TOLERANCE:.0e}); J(T/2): nominal J of the controller at period T/2 "
         f"(another controller, reported); chat: total variation of u per second, V/s "
-        f"(chattering); sims: simulations charged (a {run['gradient_mode']}-mode "
+        f"(chattering; ! above {tu.CHATTER_FLAG:g}x Table II's); chatter weight "
+        f"{run.get('chatter_weight', 0.0):g} s in the search's J; sims: simulations charged "
+        f"(a {run['gradient_mode']}-mode "
         f"gradient = {results['run']['gradient_sims']} sims, {_priced(run)}); wall: "
         "search time, compile included, summed over resumed runs"
     )

@@ -70,6 +70,12 @@ def test_tune_writes_a_params_file_per_method(tmp_path, monkeypatch, capsys):
     out = capsys.readouterr().out
     results = json.loads((tmp_path / "t" / "tune.json").read_text())
     assert set(results["params_files"]) == {"tuned", "cmaes", "random"}
+    # the search's J is penalised for chattering by default; every set says if it chatters
+    assert results["run"]["chatter_weight"] == 1e-3
+    limit = results["chattering"]["limit_V_per_s"]
+    assert limit == 2 * results["paper"]["chatter_V_per_s"]
+    for m in ("paper", "tuned", "cmaes", "random"):
+        assert results["chattering"][m] == (results[m]["chatter_V_per_s"] > limit), m
     for method, path in results["params_files"].items():
         assert path in out
         params, config = fj.load_json(path)
