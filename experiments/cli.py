@@ -111,8 +111,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     prefix = f"{PROG} {args.command}: error: "
     import flexjax as fj
 
-    fj.use_compilation_cache()  # a second run on this machine loads what the first compiled
     try:
+        fj.use_compilation_cache()  # a second run on this machine loads what the first compiled
         code = load(args.command).run(args)
     except (ValueError, OSError) as exc:
         print(prefix + error_line(exc).replace(prefix, ""), file=sys.stderr)

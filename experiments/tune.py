@@ -217,6 +217,8 @@ def run_tune(opts: Options) -> dict:
     if opts.price == "measured":
         objective, price = tu.priced(objective, z0, popsize=width)
         price["source"] = "measured"
+        if price.get("cache_note"):
+            print(f"note: gradient price {price['cache_note']}", file=sys.stderr)
     settings = method_of(opts, objective)
     directory.mkdir(parents=True, exist_ok=True)
     ranges = tu.robust_ranges(base, opts.uncertainty)

@@ -123,6 +123,11 @@ def _malformed(data) -> str | None:
     for name, entry in data["problems"].items():
         if not isinstance(entry, dict) or not isinstance(entry.get("methods", {}), dict):
             return f"problem {name!r} has no 'methods' object"
+        for key in ("budget", "gradient_price", "table_ii"):
+            if not isinstance(entry.get(key, {}), dict):
+                return f"problem {name!r}: {key!r} is not an object"
+        if not fj.is_real(entry.get("chatter_weight", 0.0)):
+            return f"problem {name!r}: 'chatter_weight' is not a number"
         for method, slot in entry.get("methods", {}).items():
             runs = slot.get("runs") if isinstance(slot, dict) else None
             if not isinstance(runs, list) or not all(
@@ -212,6 +217,9 @@ def run(args) -> int:
     }
     start = time.perf_counter()
     work = _work(names, args.methods, args.seeds)
+    # every problem's setting (budget, price, chatter weight) checked against what the file
+    # holds before any problem's work: a refusal leaves the file as it was
+    planned = []
     for name in names:
         default = tu.problem(name).budget
         prob = tu.problem(name, budget=max(int(round(default * args.budget_scale)), 16))
@@ -249,6 +257,8 @@ def run(args) -> int:
             chatter_weight=args.chatter_weight,
             n_scenarios=prob.objective.n_scenarios,
         )
+        planned.append((name, prob, price, entry))
+    for name, prob, price, entry in planned:
         if "table_ii" not in entry and main:
             entry["table_ii"] = tu.table_ii(prob)
         data["problems"][name] = entry

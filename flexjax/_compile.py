@@ -39,6 +39,24 @@ def compiler_options() -> dict:
     return dict(_WIDE)
 
 
+# FLEXJAX_COMPILATION_CACHE: the values that turn the compilation cache on and off
+CACHE_ON = ("1", "on", "true", "yes")
+CACHE_OFF = ("0", "off", "false", "no")
+
+
+def compilation_cache_wanted() -> bool:
+    """``$FLEXJAX_COMPILATION_CACHE`` read (default on): ``ValueError`` naming the variable,
+    its value and the accepted values for any other word (a typo must not leave it on)."""
+    value = os.environ.get("FLEXJAX_COMPILATION_CACHE", "1")
+    word = value.strip().lower()
+    if word in CACHE_ON or word in CACHE_OFF:
+        return word in CACHE_ON
+    raise ValueError(
+        f"FLEXJAX_COMPILATION_CACHE = {value!r}; allowed: {' / '.join(CACHE_ON)} (on, the "
+        f"default) or {' / '.join(CACHE_OFF)} (off)"
+    )
+
+
 def cache_root() -> Path:
     """flexjax's cache folder: ``$FLEXJAX_CACHE_DIR``, else ``~/.cache/flexjax``."""
     return Path(os.environ.get("FLEXJAX_CACHE_DIR") or Path.home() / ".cache" / "flexjax")
@@ -51,12 +69,13 @@ def use_compilation_cache(directory: str | os.PathLike | None = None) -> Path | 
     cached; results are the same bit for bit (the same executable).
 
     ``directory``: default ``cache_root() / "xla"``. Where a cache folder is already set
-    (``JAX_COMPILATION_CACHE_DIR``), or ``FLEXJAX_COMPILATION_CACHE=0``, nothing changes.
+    (``JAX_COMPILATION_CACHE_DIR``), or ``FLEXJAX_COMPILATION_CACHE`` is off (``0``, ``off``,
+    ``false``, ``no``), nothing changes; another value is a ``ValueError`` naming it.
     Returns the folder in use (None: none)."""
     current = jax.config.jax_compilation_cache_dir
     if current:
         return Path(current)
-    if os.environ.get("FLEXJAX_COMPILATION_CACHE", "1") == "0":
+    if not compilation_cache_wanted():
         return None
     folder = Path(directory) if directory is not None else cache_root() / "xla"
     try:

@@ -361,7 +361,9 @@ def test_simulate_batch_under_grad_points_to_simulate_vmap():
 
 
 @pytest.mark.parametrize("text", ['{"problems": {"a": 3}}', '{"problems": {"a": {"methods": '
-                                  '{"random": {"runs": [{"J": 1}]}}}}}', "[]"])  # fmt: skip
+                                  '{"random": {"runs": [{"J": 1}]}}}}}', "[]",
+                                  '{"problems": {"a": {"budget": 5, "methods": {}}}}',
+                                  '{"problems": {"a": {"chatter_weight": "x"}}}'])  # fmt: skip
 def test_tune_study_resume_of_another_structure_is_one_line(work, capsys, no_simulation, text):
     (work / "s.json").write_text(text)
     line = error_line(["tune-study", "--json", "s.json", "--resume"], capsys)
@@ -435,4 +437,22 @@ def test_tune_study_resume_with_another_budget_is_refused(work, capsys, no_simul
     line = error_line(argv, capsys)
     assert "--json s.json: its nominal_pd_mu runs were made with another setting" in line
     assert "budget 999 sims" in line and "no --resume to start over" in line
+    assert (work / "s.json").read_bytes() == before
+
+
+def test_tune_study_resume_checks_every_problem_before_any_work(work, capsys, no_simulation):
+    """The second problem's runs were made with another chatter weight: refused before the
+    first problem's work (its Table II run, its searches) and the file left as it was."""
+    runs = [{"seed": 0, "J": 1.5}]
+    budget = tu.problem("scheduled_pd_mu").budget
+    entry = {"budget": {"sims": budget}, "gradient_price": {"sims": 13}, "chatter_weight": 0.0,
+             "methods": {"random": {"runs": runs}}}  # fmt: skip
+    fj.write_json_atomic(work / "s.json", {"problems": {"scheduled_pd_mu": entry}})
+    before = (work / "s.json").read_bytes()
+    argv = ["tune-study", "--json", "s.json", "--resume", "--seeds", "1", "--price", "model",
+            "--problems", "nominal_pd_mu", "scheduled_pd_mu", "--methods", "random",
+            "--chatter-weight", "0.001"]  # fmt: skip
+    line = error_line(argv, capsys)
+    assert "its scheduled_pd_mu runs were made with another setting" in line
+    assert "chatter weight 0.0" in line
     assert (work / "s.json").read_bytes() == before

@@ -76,3 +76,39 @@ def test_a_cached_price_of_true_is_not_a_price(tmp_path):
     assert tu.cached_price(objective, cache=cache) is None
     cache.write_text(json.dumps({key: {"sims": 7, "simulation_s": 1.0, "gradient_s": 7.0}}))
     assert tu.cached_price(objective, cache=cache)["sims"] == 7
+
+
+@pytest.mark.parametrize("kind", ["cache file is a folder", "cache folder is a file"])
+def test_an_unwritable_price_cache_is_found_before_the_measurement(tmp_path, monkeypatch, kind):
+    objective = tu.Objective(SPACE, CONFIG, fj.preset("paper"))
+    z0 = SPACE.from_params(fj.preset("paper"))
+    if kind == "cache file is a folder":
+        cache = tmp_path / "prices.json"
+        cache.mkdir()
+    else:
+        (tmp_path / "file").write_text("")
+        cache = tmp_path / "file" / "prices.json"
+    calls = []
+
+    def fake(obj, z, repeats=5, popsize=16):
+        calls.append(popsize)
+        return {"simulation_s": 0.01, "gradient_s": 0.05, "sims": 5, "popsize": popsize}
+
+    monkeypatch.setattr("tuning._price.measure_price", fake)
+    priced, record = tu.priced(objective, z0, cache=cache)
+    assert priced.gradient_sims == 5 and calls == [16]
+    assert record["cache"] is None and "not cached" in record["cache_note"]
+    assert str(tmp_path) in record["cache_note"]
+
+
+@pytest.mark.parametrize("value", ["off", "FALSE", "0", "no"])
+def test_the_compilation_cache_variable_turns_it_off(monkeypatch, value):
+    monkeypatch.setenv("FLEXJAX_COMPILATION_CACHE", value)
+    assert fj._compile.compilation_cache_wanted() is False
+
+
+@pytest.mark.parametrize("value", ["of", "2", "enabled"])
+def test_another_word_for_the_compilation_cache_is_refused(monkeypatch, value):
+    monkeypatch.setenv("FLEXJAX_COMPILATION_CACHE", value)
+    with pytest.raises(ValueError, match=f"FLEXJAX_COMPILATION_CACHE = '{value}'; allowed: 1"):
+        fj._compile.compilation_cache_wanted()

@@ -128,6 +128,23 @@ def cached_price(
     return {**stored, "cached": True, "cache": str(path)} if _usable(stored) else None
 
 
+def unwritable(path: Path) -> str | None:
+    """Why the cache file ``path`` cannot be written (None: it can), found before any work:
+    the file is a folder, or the nearest existing folder above it is a file or not
+    writable."""
+    path = Path(path)
+    if path.exists() and not path.is_file():
+        return f"{path} is not a file"
+    folder = path.parent
+    while not folder.exists() and folder != folder.parent:
+        folder = folder.parent
+    if not folder.is_dir():
+        return f"{folder} is not a folder"
+    if not os.access(folder, os.W_OK | os.X_OK):
+        return f"{folder} is not writable"
+    return None
+
+
 def priced(
     objective, z, *, cache: bool | str | os.PathLike = True, repeats: int = 5,
     popsize: int = POPSIZE,
@@ -138,9 +155,14 @@ def priced(
 
     Returns ``(objective, record)``; ``record`` holds the price, its times, whether it came
     from the cache and the cache file. ``cache=False`` measures without reading or writing;
-    a path names another cache file."""
+    a path names another cache file. A cache that cannot be written (a folder in the file's
+    place, an unwritable folder) is checked before the measurement: the price is measured and
+    not cached, and ``record["cache_note"]`` says why."""
     path = _cache_file(cache)
     record = cached_price(objective, cache=path, popsize=popsize) if path else None
+    note = unwritable(path) if path and record is None else None
+    if note:  # measured, not cached; said in the record (flexjax tune prints it)
+        path = None
     if record is None:
         record = {**measure_price(objective, z, repeats, popsize), "machine": machine()}
         if path:
@@ -149,4 +171,6 @@ def priced(
             path.parent.mkdir(parents=True, exist_ok=True)
             fj.write_json_atomic(path, data)
         record = {**record, "cached": False, "cache": str(path) if path else None}
+    if note:
+        record["cache_note"] = f"not cached ({note}): measured for this run only"
     return objective.replace(gradient_price=int(record["sims"])), record
