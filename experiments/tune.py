@@ -146,6 +146,29 @@ def check_directory(directory: Path) -> None:
         fj.check_checkpoint(directory / name, what=f"--out-dir ({name})")
 
 
+def _checkpoint_price(directory: Path) -> int | None:
+    """The measured gradient price the checkpoints of ``directory`` were charged (None:
+    none recorded); ``ValueError`` before any work where one was charged the cost model's
+    price (a ``--price model`` run resumed with ``--price measured``) or two disagree."""
+    prices = {}
+    for name in CHECKPOINTS.values():
+        found, price = tu.charged_price(directory / name)
+        if found:
+            prices[name] = price
+    if any(p is None for p in prices.values()):
+        model = next(n for n, p in prices.items() if p is None)
+        raise ValueError(
+            f"--resume: checkpoint {directory / model} was charged the cost model's price "
+            "(--price model); allowed: --resume with --price model, or --fresh"
+        )
+    if len(set(prices.values())) > 1:
+        raise ValueError(
+            f"--resume: the checkpoints in {directory} were charged different prices "
+            f"({prices}); allowed: --fresh"
+        )
+    return next(iter(prices.values()), None)
+
+
 def _reports(space, z, base, held_out, config, *, series: bool = False):
     """The reports of one gain set: nominal metrics, held-out metrics, step checks (and,
     with ``series``, its nominal series)."""
@@ -202,6 +225,11 @@ def run_tune(opts: Options) -> dict:
     # three searches side by side (the plain gradient runs two)
     width = opts.popsize * (2 if opts.method == "gradient" else 3)
     known = tu.cached_price(objective, popsize=width) if opts.price == "measured" else None
+    resumed = None
+    if opts.resume and opts.price == "measured" and not known:
+        resumed = _checkpoint_price(directory)  # the cache was lost: the checkpoints' price
+        if resumed is not None:
+            known = {"sims": resumed, "cached": False, "from_checkpoint": True}
     if known:  # checkpoints are checked with the price they were charged, before any run
         objective = objective.replace(gradient_price=known["sims"])
     cmaes = tu.CMAES(popsize=opts.popsize, seed=opts.seed)
@@ -214,7 +242,14 @@ def run_tune(opts: Options) -> dict:
     if searching:  # every search's budget pays for its first population
         for _, method in first:
             tu.check_budget(objective, z0, opts.budget, method)
-    if opts.price == "measured":
+    if resumed is not None:
+        price = {"sims": resumed, "source": "measured", "from_checkpoint": True}
+        print(
+            f"note: gradient price {resumed} simulations, as the checkpoints in {directory} were "
+            "charged (no cached price on this machine)",
+            file=sys.stderr,
+        )
+    elif opts.price == "measured":
         objective, price = tu.priced(objective, z0, popsize=width)
         price["source"] = "measured"
         if price.get("cache_note"):

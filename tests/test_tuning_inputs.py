@@ -112,3 +112,34 @@ def test_another_word_for_the_compilation_cache_is_refused(monkeypatch, value):
     monkeypatch.setenv("FLEXJAX_COMPILATION_CACHE", value)
     with pytest.raises(ValueError, match=f"FLEXJAX_COMPILATION_CACHE = '{value}'; allowed: 1"):
         fj._compile.compilation_cache_wanted()
+
+
+def test_a_resume_refused_for_its_price_names_the_price(tmp_path):
+    """A checkpoint records what its run was charged: resumed with another price, the
+    refusal says which (it used to say only 'belongs to another run')."""
+    objective = tu.Objective(SPACE, CONFIG, fj.preset("paper"), gradient_price=12)
+    z0 = SPACE.from_params(fj.preset("paper"))
+    path = tmp_path / "run.npz"
+    method = tu.RandomSearch(popsize=4)
+    tu.search(objective, z0, 8, method, checkpoint=path, progress=False)
+    assert tu.charged_price(path) == (True, 12)
+    tu.check_checkpoint(path, objective, z0, method, budget=8)  # the same run: accepted
+    for other, text in ((14, "a price of 14 simulations"), (None, "the cost model's price")):
+        with pytest.raises(ValueError, match=f"a price of 12 simulations \\(this run: {text}\\)"):
+            tu.check_checkpoint(path, objective.replace(gradient_price=other), z0, method, budget=8)
+
+
+def test_tune_resume_charges_its_checkpoints_price_or_refuses_before_measuring(tmp_path):
+    from experiments.tune import CHECKPOINTS, _checkpoint_price
+
+    assert _checkpoint_price(tmp_path) is None  # no checkpoint: measured as usual
+    tuned, cmaes = (tmp_path / CHECKPOINTS[k] for k in ("tuned", "cmaes"))
+    tu.save_checkpoint(tuned, {}, {"charged": {"gradient_price": 12, "chatter_weight": 0.0}})
+    tu.save_checkpoint(cmaes, {}, {"charged": {"gradient_price": 12, "chatter_weight": 0.0}})
+    assert _checkpoint_price(tmp_path) == 12  # the price cache was lost: the checkpoints'
+    tu.save_checkpoint(cmaes, {}, {"charged": {"gradient_price": None, "chatter_weight": 0.0}})
+    with pytest.raises(ValueError, match="charged the cost model's price \\(--price model\\)"):
+        _checkpoint_price(tmp_path)
+    tu.save_checkpoint(cmaes, {}, {"charged": {"gradient_price": 13, "chatter_weight": 0.0}})
+    with pytest.raises(ValueError, match="were charged different prices"):
+        _checkpoint_price(tmp_path)

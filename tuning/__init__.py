@@ -27,6 +27,7 @@ from ._baselines import SearchResult as SearchResult
 from ._baselines import check_budget as check_budget
 from ._baselines import search as search
 from ._baselines import search_lockstep as search_lockstep
+from ._checkpoint import charged_price as charged_price
 from ._checkpoint import check_checkpoint as check_checkpoint
 from ._checkpoint import load_checkpoint as load_checkpoint
 from ._checkpoint import run_fingerprint as run_fingerprint

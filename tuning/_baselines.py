@@ -33,7 +33,7 @@ import numpy as np
 
 import flexjax as fj
 
-from ._checkpoint import RESTART, load_run, restore, run_fingerprint, save_checkpoint
+from ._checkpoint import RESTART, charged, load_run, restore, run_fingerprint, save_checkpoint
 from ._objective import Objective
 
 
@@ -305,7 +305,7 @@ class _Run:
         self.rng_state = None  # NumPy's global generator as this run left it (cma draws from it)
         with self._own_rng():
             if checkpoint is not None and resume and Path(checkpoint).exists():
-                restored = _resume(checkpoint, self.key, method, budget)
+                restored = _resume(checkpoint, self.key, method, budget, charged(objective))
                 self.state, self.best_z, self.best_J, self.history, self.n_sims, self.wall0 = (
                     restored
                 )
@@ -379,6 +379,7 @@ class _Run:
                 {**self.method.save(self.state), "best_z": self.best_z},
                 {
                     "fingerprint": self.key,
+                    "charged": charged(self.objective),
                     "budget": self.budget,
                     "best_J": self.best_J,
                     "history": self.history,
@@ -483,10 +484,11 @@ def search_lockstep(
     return [r.result() for r in runs]
 
 
-def _resume(path, key: str, method, budget: int):
+def _resume(path, key: str, method, budget: int, settings: dict | None = None):
     """``(state, best_z, best_J, history, n_sims, wall_s)`` of the checkpoint at ``path``,
-    written by the same search (fingerprint ``key``, same ``budget``)."""
-    arrays, record = load_run(path, key, budget=budget)
+    written by the same search (fingerprint ``key``, same ``budget``; ``settings``: what
+    the run is charged, named where it differs)."""
+    arrays, record = load_run(path, key, charged=settings, budget=budget)
     try:
         state = method.load(arrays)
     except Exception as exc:  # an unpickling error of any kind: the file is not usable

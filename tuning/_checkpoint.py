@@ -87,11 +87,54 @@ def run_fingerprint(objective, z0, settings) -> str:
     )
 
 
-def load_run(path, key: str, **expected) -> tuple[dict, dict]:
+def charged(objective) -> dict:
+    """What a run is charged, beside its fingerprint in a checkpoint's record: the gradient's
+    price (None: the cost model's) and the chatter weight, so that a resume refused for
+    them says which, and a resume whose price cache was lost can charge the checkpoint's."""
+    price = objective.gradient_price
+    return {
+        "gradient_price": None if price is None else int(price),
+        "chatter_weight": float(objective.chatter_weight),
+    }
+
+
+def charged_price(path) -> tuple[bool, int | None]:
+    """``(found, price)``: the gradient price a checkpoint's run was charged (None: the cost
+    model's), found False where the file is absent or records none."""
+    if not Path(path).exists():
+        return False, None
+    _, record = load_checkpoint(path)
+    held = record.get("charged")
+    if not isinstance(held, dict) or "gradient_price" not in held:
+        return False, None
+    price = held["gradient_price"]
+    return True, price if fj.is_integer(price) else None
+
+
+def _describe(name: str, value) -> str:
+    if name == "gradient_price":
+        return "the cost model's price" if value is None else f"a price of {value} simulations"
+    return f"chatter weight {value!r}"
+
+
+def load_run(path, key: str, *, charged: dict | None = None, **expected) -> tuple[dict, dict]:
     """``(arrays, record)`` of the checkpoint at ``path`` if the run of fingerprint ``key``
     wrote it and its record holds the ``expected`` values (e.g. ``budget``); else
-    ``ValueError`` naming the file and how to start over."""
+    ``ValueError`` naming the file and how to start over (and, with ``charged``, the charged
+    setting that differs)."""
     arrays, record = load_checkpoint(path)
+    held = record.get("charged")
+    if record.get("fingerprint") != key and charged and isinstance(held, dict):
+        differ = [k for k, v in charged.items() if k in held and held[k] != v]
+        if differ:
+            parts = ", ".join(
+                f"{_describe(k, held[k])} (this run: {_describe(k, charged[k])})" for k in differ
+            )
+            raise ValueError(
+                f"checkpoint {path} was made with {parts}; allowed: resume with the same "
+                "--price and --chatter-weight (a measured price is cached per machine; where "
+                "the cache was lost, the resume charges the checkpoint's), " + RESTART
+            )
     if record.get("fingerprint") != key:
         raise ValueError(
             f"checkpoint {path} belongs to another run (fingerprint {record.get('fingerprint')}"
@@ -113,7 +156,8 @@ def check_checkpoint(path, objective, z0, settings, *, budget: int | None = None
     if Path(path).exists():
         fj.check_checkpoint(path, what="checkpoint")
         expected = {} if budget is None else {"budget": budget}
-        load_run(path, run_fingerprint(objective, z0, settings), **expected)
+        key = run_fingerprint(objective, z0, settings)
+        load_run(path, key, charged=charged(objective), **expected)
 
 
 def restore(path, stored: dict, names) -> list:
