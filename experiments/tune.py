@@ -212,6 +212,11 @@ def run_tune(opts: Options) -> dict:
     enable_x64()
     directory = opts.directory()
     check_directory(directory)
+    with fj.hold_folder(directory, what="--out-dir"):  # one run at a time in a folder
+        return _run_tune(opts, directory)
+
+
+def _run_tune(opts: Options, directory: Path) -> dict:
     base = fj.preset("paper")
     exact_config, config = configs(opts.surface, opts.tuning_history(), opts.smoothing)
     space = tu.Space.create(

@@ -37,6 +37,7 @@ from ._io import params_to_dict as params_to_dict
 from ._launch import available_cores as available_cores
 from ._launch import local_coordinator as local_coordinator
 from ._launch import run_local_processes as run_local_processes
+from ._lock import hold_folder as hold_folder
 from ._metrics import DIVERGED as DIVERGED
 from ._metrics import OK as OK
 from ._metrics import SATURATED as SATURATED
