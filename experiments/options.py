@@ -16,17 +16,18 @@ from typing import NamedTuple
 import flexjax as fj
 
 
-def count(minimum: int = 1) -> Callable[[str], int]:
-    """An argparse type: a whole number >= ``minimum`` (counts, sizes, seeds), refused at
-    parse time with the option's name."""
+def count(minimum: int = 1, maximum: int | None = None) -> Callable[[str], int]:
+    """An argparse type: a whole number >= ``minimum`` (and <= ``maximum``, if given: counts,
+    sizes, seeds), refused at parse time with the option's name."""
 
     def parse(text: str) -> int:
         try:
             value = int(text)
         except ValueError:
             value = None
-        if value is None or value < minimum:
-            raise argparse.ArgumentTypeError(f"{text!r}; allowed: a whole number >= {minimum}")
+        if value is None or value < minimum or (maximum is not None and value > maximum):
+            allowed = f">= {minimum}" if maximum is None else f"in [{minimum}, {maximum}]"
+            raise argparse.ArgumentTypeError(f"{text!r}; allowed: a whole number {allowed}")
         return value
 
     return parse

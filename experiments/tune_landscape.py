@@ -39,6 +39,7 @@ PROBLEM = "nominal_pd_mu"
 DERIVATIVE_FREE = ("random", "cma-es")
 REGULATED_FROM_S = 5.0
 CHUNK = 256  # points per compiled call
+MAX_POINTS = 100_000  # per segment: 8 segment-integrations x 100,000 simulations is hours
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -48,8 +49,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "(default docs/data/tune_study.json)",
     )  # fmt: skip
     parser.add_argument(
-        "--points", type=options.count(3), default=2001, help="points per segment (default 2001)"
-    )
+        "--points", type=options.count(3, MAX_POINTS), default=2001,
+        help=f"points per segment, 3-{MAX_POINTS:,} (default 2001; each point is a simulation "
+        "per integration)",
+    )  # fmt: skip
     parser.add_argument(
         "--seed", type=options.count(0), default=0, help="seed of the random direction (0)"
     )
@@ -57,6 +60,36 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--out", default=str(RESULTS_DIR / "tune_landscape"), metavar="DIR",
         help="output folder (default results/tune_landscape)",
     )  # fmt: skip
+
+
+def check_study(study: dict, path: Path) -> None:
+    """``ValueError`` naming the file, the method, the run and the field unless every run
+    the segments read (adam's and the derivative-free methods') has a finite J and a real
+    value for each of the space's gains: before any work."""
+    import tuning as tu
+
+    names = tu.Space.create().names
+    methods = study["problems"][PROBLEM]["methods"]
+    for method in ("adam", *DERIVATIVE_FREE):
+        runs = methods.get(method, {}).get("runs", []) if isinstance(methods, dict) else []
+        if not isinstance(runs, list):
+            runs = [None]
+        for i, run in enumerate(runs):
+            where = f"--study {path}: {PROBLEM} {method} run {i}"
+            if not isinstance(run, dict):
+                raise ValueError(f"{where} is not an object; allowed: a tune-study run")
+            J = run.get("J")
+            if not (isinstance(J, (int, float)) and not isinstance(J, bool) and math.isfinite(J)):
+                raise ValueError(f"{where}: J = {J!r}; allowed: a finite number")
+            gains = run.get("gains")
+            if not isinstance(gains, dict):
+                raise ValueError(f"{where}: no 'gains' object; allowed: a tune-study run")
+            for name in names:
+                value = gains.get(name)
+                if isinstance(value, bool) or not isinstance(value, (int, float)):
+                    raise ValueError(
+                        f"{where}: gains.{name} = {value!r}; allowed: a real number"
+                    )
 
 
 def _best(study: dict, method: str) -> dict:
@@ -209,6 +242,7 @@ def run(args: argparse.Namespace) -> int:
             f"--study {path}: no {PROBLEM} runs of adam to start from ({exc!r}); allowed: a "
             "flexjax tune-study file with that problem"
         ) from None
+    check_study(study, path)
     out = Path(args.out)
     options.check_folder(out, ["landscape.npz", "landscape.json", "landscape.png"], what="--out")
     enable_x64()

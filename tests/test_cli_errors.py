@@ -456,3 +456,35 @@ def test_tune_study_resume_checks_every_problem_before_any_work(work, capsys, no
     assert "its scheduled_pd_mu runs were made with another setting" in line
     assert "chatter weight 0.0" in line
     assert (work / "s.json").read_bytes() == before
+
+
+def _study_with(run: dict) -> dict:
+    gains = {"S_p": 100.0, "S_d": 0.1, "mu": 0.99, "k_s": 2.0, "k_st": 0.02, "L": 10.0}
+    good = {"seed": 0, "J": 1.5, "gains": gains}
+    methods = {"adam": {"runs": [good]}, "random": {"runs": [good, {**good, **run}]}}
+    return {"problems": {"nominal_pd_mu": {"methods": methods}}}
+
+
+@pytest.mark.parametrize(
+    "run,text",
+    [
+        ({"J": None}, "random run 1: J = None; allowed: a finite number"),
+        ({"J": "1.5"}, "random run 1: J = '1.5'; allowed: a finite number"),
+        ({"gains": {"S_p": "high"}}, "random run 1: gains.S_p = 'high'; allowed: a real number"),
+        ({"gains": 3}, "random run 1: no 'gains' object"),
+    ],
+)
+def test_landscape_study_with_a_bad_run_is_one_line(work, capsys, no_simulation, run, text):
+    study = _study_with(run)
+    if run.get("J", 0) is None:
+        del study["problems"]["nominal_pd_mu"]["methods"]["random"]["runs"][1]["J"]
+    fj.write_json_atomic(work / "s.json", study)
+    line = error_line(["landscape", "--study", "s.json", "--out", "o"], capsys)
+    assert f"--study s.json: nominal_pd_mu {text}" in line, line
+
+
+def test_landscape_points_beyond_its_range_is_refused_at_parse(work, capsys):
+    capsys.readouterr()
+    assert cli.main(["landscape", "--points", "1000000000"]) == 2
+    err = capsys.readouterr().err
+    assert "--points" in err and "allowed: a whole number in [3, 100000]" in err
