@@ -1,5 +1,5 @@
 """``python -m experiments ARGS``: the ``flexjax`` command line."""
 
-from .cli import main
+from .entry import main
 
-raise SystemExit(main())
+main()

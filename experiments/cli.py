@@ -17,7 +17,9 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import signal
 import sys
+import threading
 from collections.abc import Iterable, Sequence
 from types import ModuleType
 from typing import NamedTuple
@@ -112,6 +114,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     import flexjax as fj
 
     try:
+        if threading.current_thread() is threading.main_thread():  # Ctrl-C: KeyboardInterrupt
+            signal.signal(signal.SIGINT, signal.default_int_handler)
         fj.use_compilation_cache()  # a second run on this machine loads what the first compiled
         code = load(args.command).run(args)
     except (ValueError, OSError) as exc:

@@ -488,3 +488,27 @@ def test_landscape_points_beyond_its_range_is_refused_at_parse(work, capsys):
     assert cli.main(["landscape", "--points", "1000000000"]) == 2
     err = capsys.readouterr().err
     assert "--points" in err and "allowed: a whole number in [3, 100000]" in err
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("after_s", [0.2, 1.0, 3.0])
+def test_ctrl_c_at_any_moment_is_one_line_and_130(tmp_path, after_s):
+    """Ctrl-C while flexjax and JAX import (0.2 s, 1 s) and while XLA compiles (3 s): exit
+    130 with one line, never a traceback or a crash (a segmentation fault at 1 s before)."""
+    import signal
+    import time
+
+    cache = tmp_path / "xla"  # a fresh compilation cache: the compile happens in this run
+    env = {**os.environ, "PYTHONPATH": str(ROOT), "JAX_COMPILATION_CACHE_DIR": str(cache)}
+    argv = ["simulate", "--horizon", "0.7", "--surface", "pi_lambda_d_mu"]
+    proc = subprocess.Popen([sys.executable, "-m", "experiments", *argv], cwd=tmp_path, env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)  # fmt: skip
+    time.sleep(after_s)
+    if proc.poll() is not None:
+        pytest.skip(f"the command ended within {after_s} s (rc {proc.returncode})")
+    os.killpg(proc.pid, signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    assert "Traceback" not in err and len(err.strip().splitlines()) == 1, err
+    assert "interrupted (Ctrl-C)" in err
