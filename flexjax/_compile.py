@@ -9,6 +9,7 @@ option is passed.
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import os
 from pathlib import Path
@@ -83,4 +84,31 @@ def use_compilation_cache(directory: str | os.PathLike | None = None) -> Path | 
     except OSError:  # an unwritable home: compile as before
         return None
     jax.config.update("jax_compilation_cache_dir", str(folder))
+    _replace_unreadable_entries(folder)
     return folder
+
+
+def _replace_unreadable_entries(folder: Path) -> None:
+    """An entry JAX cannot read (a file truncated by a killed process) is deleted when the
+    read fails, so the compile that follows writes a good one: JAX never overwrites an
+    existing entry, and would warn and recompile on every later run. (JAX's reader is
+    wrapped where this JAX has it; elsewhere nothing changes.)"""
+    try:
+        from jax._src import compilation_cache
+    except ImportError:  # pragma: no cover - another JAX layout
+        return
+    read = getattr(compilation_cache, "get_executable_and_time", None)
+    if read is None or getattr(read, "_flexjax_wrapped", False):
+        return
+
+    def get_executable_and_time(cache_key, *args, **kwargs):
+        try:
+            return read(cache_key, *args, **kwargs)
+        except Exception:
+            entry = folder / f"{cache_key}-cache"
+            with contextlib.suppress(OSError):
+                entry.unlink()
+            raise  # JAX warns once and compiles; the compile writes a fresh entry
+
+    get_executable_and_time._flexjax_wrapped = True
+    compilation_cache.get_executable_and_time = get_executable_and_time
