@@ -44,7 +44,7 @@ import tuning as tu
 
 from . import options, tune_setup, tune_surfaces
 from .common import RESULTS_DIR, enable_x64
-from .tune_report import format_table, plot_convergence, plot_transients
+from .tune_report import format_table, plot_convergence, plot_transients, robustness_verdict
 from .tune_setup import (
     DEFAULT_METHOD,
     METHOD_TEXT,
@@ -320,6 +320,7 @@ def _run_tune(opts: Options, directory: Path) -> dict:
             m: tu.evaluate(space, z, train.params, exact_config) for m, z in points.items()
         }
     results["tuning_objective_J"] = tuning_J
+    results["robustness"] = robustness_verdict(results)
     # a set chatters when its voltage varies more than CHATTER_FLAG x Table II's
     limit = tu.CHATTER_FLAG * results["paper"]["chatter_V_per_s"]
     results["chattering"] = {

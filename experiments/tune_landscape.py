@@ -87,9 +87,7 @@ def check_study(study: dict, path: Path) -> None:
             for name in names:
                 value = gains.get(name)
                 if isinstance(value, bool) or not isinstance(value, (int, float)):
-                    raise ValueError(
-                        f"{where}: gains.{name} = {value!r}; allowed: a real number"
-                    )
+                    raise ValueError(f"{where}: gains.{name} = {value!r}; allowed: a real number")
 
 
 def _best(study: dict, method: str) -> dict:

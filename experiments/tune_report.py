@@ -89,9 +89,36 @@ def format_table(results: dict) -> str:
             "training batch, mean J: "
             + ", ".join(f"{text[m]} {results['training'][m]['J']:.4f}" for m in METHODS)
         )
+    lines.append(robustness_verdict(results))
     tuned = results["tuned"]["params"]
     lines.append("tuned: " + ", ".join(f"{k} = {v:.4g}" for k, v in tuned.items()))
     return "\n".join(lines)
+
+
+def robustness_verdict(results: dict) -> str:
+    """One line: the tuned gains against Table II's on the held-out batch (mean and worst J,
+    divergences, share regulating), and where the tuned gains are worse."""
+    tuned, paper = results["held_out"]["tuned"], results["held_out"]["paper"]
+    checks = (
+        ("mean J", tuned["J"], paper["J"], tuned["J"] <= paper["J"]),
+        ("worst J", tuned["J_worst"], paper["J_worst"], tuned["J_worst"] <= paper["J_worst"]),
+        ("diverged", tuned["n_diverged"], paper["n_diverged"],
+         tuned["n_diverged"] <= paper["n_diverged"]),
+        ("regulating", tuned["fraction_regulating"], paper["fraction_regulating"],
+         tuned["fraction_regulating"] >= paper["fraction_regulating"]),
+    )  # fmt: skip
+    worse = [name for name, _, _, ok in checks if not ok]
+
+    def fmt(name, value):
+        return f"{value:.0%}" if name == "regulating" else f"{value:.4g}"
+
+    parts = ", ".join(f"{name} {fmt(name, a)} vs {fmt(name, b)}" for name, a, b, _ in checks)
+    verdict = (
+        "as robust as Table II or more"
+        if not worse
+        else "worse than Table II in " + (", ".join(worse))
+    )
+    return f"held-out ({tuned['n']}), tuned vs Table II: {parts}: {verdict}"
 
 
 def plot_convergence(results: dict, out: Path) -> Path:

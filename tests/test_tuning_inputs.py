@@ -143,3 +143,15 @@ def test_tune_resume_charges_its_checkpoints_price_or_refuses_before_measuring(t
     tu.save_checkpoint(cmaes, {}, {"charged": {"gradient_price": 13, "chatter_weight": 0.0}})
     with pytest.raises(ValueError, match="were charged different prices"):
         _checkpoint_price(tmp_path)
+
+
+def test_the_robustness_verdict_names_where_the_tuned_gains_are_worse():
+    from experiments.tune_report import robustness_verdict
+
+    paper = {"n": 64, "J": 3.2, "J_worst": 13.8, "n_diverged": 0, "fraction_regulating": 0.86}
+    better = {**paper, "J": 2.9, "J_worst": 13.6}
+    line = robustness_verdict({"held_out": {"paper": paper, "tuned": better}})
+    assert line.endswith("as robust as Table II or more") and "mean J 2.9 vs 3.2" in line
+    worse = {**better, "J_worst": 20.0, "n_diverged": 2}
+    line = robustness_verdict({"held_out": {"paper": paper, "tuned": worse}})
+    assert line.endswith("worse than Table II in worst J, diverged"), line
