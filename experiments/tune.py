@@ -182,8 +182,10 @@ def _reports(space, z, base, held_out, config, *, series: bool = False):
 
 
 class Ahead:
-    """``fn(*args)`` started now in a daemon thread; ``result()`` waits for it (and raises
-    what it raised). A daemon thread: Ctrl-C of the main thread is not held up by it."""
+    """``fn(*args)`` started now in a thread; ``result()`` waits for it (and raises what it
+    raised). Not a daemon: a run that fails while it works waits for it before the
+    interpreter shuts down (JAX still running in a daemon thread at shutdown can crash the
+    process); Ctrl-C of the command line leaves at once (experiments/entry.py)."""
 
     def __init__(self, fn, *args):
         self._out: list = []
@@ -194,7 +196,7 @@ class Ahead:
             except BaseException as exc:  # noqa: BLE001 - handed to the caller of result()
                 self._out.append((False, exc))
 
-        self._thread = threading.Thread(target=target, daemon=True)
+        self._thread = threading.Thread(target=target, daemon=False)
         self._thread.start()
 
     def result(self):
