@@ -123,9 +123,13 @@ def _malformed(data) -> str | None:
     for name, entry in data["problems"].items():
         if not isinstance(entry, dict) or not isinstance(entry.get("methods", {}), dict):
             return f"problem {name!r} has no 'methods' object"
-        for key in ("budget", "gradient_price", "table_ii"):
-            if not isinstance(entry.get(key, {}), dict):
-                return f"problem {name!r}: {key!r} is not an object"
+        # a study file holds {"sims": ...} objects, a process's part file the numbers
+        for key in ("budget", "gradient_price", "price"):
+            value = entry.get(key, {})
+            if not (isinstance(value, dict) or fj.is_integer(value)):
+                return f"problem {name!r}: {key!r} is neither an object nor a whole number"
+        if not isinstance(entry.get("table_ii", {}), dict):
+            return f"problem {name!r}: 'table_ii' is not an object"
         if not fj.is_real(entry.get("chatter_weight", 0.0)):
             return f"problem {name!r}: 'chatter_weight' is not a number"
         for method, slot in entry.get("methods", {}).items():
@@ -135,6 +139,12 @@ def _malformed(data) -> str | None:
             ):
                 return f"{name} {method}: 'runs' is not a list of runs with a 'seed'"
     return None
+
+
+def _sims(entry: dict, key: str):
+    """``entry[key]["sims"]`` of a study file's problem (a number there: a part file's)."""
+    value = entry.get(key)
+    return value.get("sims") if isinstance(value, dict) else value
 
 
 def _part_files(path: Path) -> list[Path]:
@@ -232,8 +242,8 @@ def run(args) -> int:
                 price = fj.gather_objects(price)[0]
             prob = tu.with_objective(prob, gradient_price=price["sims"])
         entry = data["problems"].get(name)
-        same = entry is not None and entry.get("budget", {}).get("sims") == prob.budget
-        same = same and entry.get("gradient_price", {}).get("sims") == price["sims"]
+        same = entry is not None and _sims(entry, "budget") == prob.budget
+        same = same and _sims(entry, "gradient_price") == price["sims"]
         if not same or entry.get("chatter_weight", 0.0) != args.chatter_weight:
             if (
                 args.resume
@@ -242,8 +252,8 @@ def run(args) -> int:
             ):  # its runs were made with another budget, price or chatter weight
                 raise ValueError(
                     f"--json {path}: its {name} runs were made with another setting (budget "
-                    f"{entry.get('budget', {}).get('sims')} sims, gradient price "
-                    f"{entry.get('gradient_price', {}).get('sims')}, chatter weight "
+                    f"{_sims(entry, 'budget')} sims, gradient price "
+                    f"{_sims(entry, 'gradient_price')}, chatter weight "
                     f"{entry.get('chatter_weight', 0.0)}; now {prob.budget}, {price['sims']}, "
                     f"{args.chatter_weight}); allowed: --resume with the same --budget-scale, "
                     "--price and --chatter-weight, or no --resume to start over"

@@ -362,7 +362,7 @@ def test_simulate_batch_under_grad_points_to_simulate_vmap():
 
 @pytest.mark.parametrize("text", ['{"problems": {"a": 3}}', '{"problems": {"a": {"methods": '
                                   '{"random": {"runs": [{"J": 1}]}}}}}', "[]",
-                                  '{"problems": {"a": {"budget": 5, "methods": {}}}}',
+                                  '{"problems": {"a": {"budget": "5", "methods": {}}}}',
                                   '{"problems": {"a": {"chatter_weight": "x"}}}'])  # fmt: skip
 def test_tune_study_resume_of_another_structure_is_one_line(work, capsys, no_simulation, text):
     (work / "s.json").write_text(text)
