@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import functools
 import sys
 import threading
 from pathlib import Path
@@ -170,14 +171,16 @@ def _checkpoint_price(directory: Path) -> int | None:
 
 
 def _reports(space, z, base, held_out, config, *, series: bool = False):
-    """The reports of one gain set: nominal metrics, held-out metrics, step checks (and,
-    with ``series``, its nominal series)."""
+    """The reports of one gain set: nominal metrics, held-out metrics, step checks; with
+    ``series``, its nominal series is run too (so the transients' program is compiled here,
+    beside the search; the figure computes the series it shows)."""
     reports = (
         tu.evaluate(space, z, base, config),
         tu.evaluate(space, z, held_out, config),
         tu.step_check(space, z, base, config),
     )
-    tu.series_of(space, z, base, config)  # the transients' program, compiled here
+    if series:
+        tu.series_of(space, z, base, config)
     return reports
 
 
@@ -267,7 +270,9 @@ def _run_tune(opts: Options, directory: Path) -> dict:
     held = tu.held_out_batch(base, opts.n_held_out, ranges=ranges)
     # Table II's reports do not depend on the search: they run (and compile the report
     # programs the tuned sets reuse) beside it, on the core the search leaves idle
-    table_ii = Ahead(_reports, space, z0, base, held.params, exact_config)
+    table_ii = Ahead(
+        functools.partial(_reports, series=True), space, z0, base, held.params, exact_config
+    )
     start_from = dict(resume=opts.resume, progress=opts.progress)
 
     random_search = tu.RandomSearch(popsize=opts.popsize, seed=opts.seed)
