@@ -18,7 +18,7 @@ SHORT = dict(horizon=5.0, t_c=3.0, t_p=4.5, t_steady=4.8)
 
 def _single(params, batch, i):
     values = {name: v[i] for name, v in batch.values.items()}
-    return fj._scenarios.set_values(params, values)
+    return fj._batch.scenarios.set_values(params, values)
 
 
 @pytest.fixture(scope="module")
@@ -93,7 +93,7 @@ def test_second_batch_of_same_size_does_not_recompile():
     import jax
 
     treedef = jax.tree_util.tree_structure(first.params)
-    compiled = fj._batch._compiled(axes_key, treedef, config.primal(), False, ("g", "alpha"))
+    compiled = fj._batch.batch._compiled(axes_key, treedef, config.primal(), False, ("g", "alpha"))
     before = compiled._cache_size()
     fj.simulate_batch(second, config)
     assert compiled._cache_size() == before == 1
@@ -111,13 +111,12 @@ def test_one_compile_for_batches_of_100_256_and_1000():
     results = [fj.simulate_batch(b, config) for b in batches]
     axes, axes_key, _ = fj.batch_axes(batches[0].params)
     treedef = jax.tree_util.tree_structure(batches[0].params)
-    compiled = fj._batch._compiled(axes_key, treedef, config.primal(), False, ("g", "alpha"))
+    compiled = fj._batch.batch._compiled(axes_key, treedef, config.primal(), False, ("g", "alpha"))
     assert compiled._cache_size() == 1
     for batch, result in zip(batches, results):
         assert result.metrics.rmse.shape == (batch.size,)
-    alone = fj.simulate(
-        fj._scenarios.set_values(base, {k: v[99] for k, v in batches[0].values.items()}), config
-    )
+    values = {k: v[99] for k, v in batches[0].values.items()}
+    alone = fj.simulate(fj._batch.scenarios.set_values(base, values), config)
     assert results[0].metrics.rmse[99] == pytest.approx(float(alone.metrics.rmse), rel=1e-12)
 
 

@@ -69,8 +69,8 @@ def test_bench_smallest_configuration(tmp_path):
     assert row["speedup"] > 0 and row["api_s"] > 0
     assert row["step"]["kernels"] > 0
     # the paper preset has g = 0 and alpha = 0: the 13 cos per sample are left out of the
-    # step body (flexjax._zeros); what else there is (the sqrt of c_d) depends on constants only
-    # and XLA hoists it out of the loop
+    # step body (flexjax._plant.zeros); what else there is (the sqrt of c_d) depends on
+    # constants only and XLA hoists it out of the loop
     assert row["step"]["transcendentals"] == 0
 
     (ref,) = data["reference"]

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 import flexjax as fj
-from flexjax._sliding import saturation
+from flexjax._control.sliding import saturation
 
 PARAMS = fj.preset("paper")
 METRICS = ("e_p_deg", "e_f_N", "rmsv_V")

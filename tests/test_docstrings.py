@@ -26,9 +26,9 @@ def test_every_public_name_has_a_docstring(package):
 
 
 def test_block_modules_cite_the_paper_equations():
-    blocks = ("_trajectory", "_plant", "_estimator", "_impedance", "_sliding", "_metrics")
-    for name in (*blocks, "_surfaces", "_stages"):
+    blocks = ("_control.trajectory", "_plant.plant", "_control.estimator", "_control.impedance")
+    for name in (*blocks, "_control.sliding", "_loop.metrics", "_control.surfaces", "_loop.stages"):
         doc = importlib.import_module(f"flexjax.{name}").__doc__
         assert doc and "(" in doc and any(ch.isdigit() for ch in doc), name
     assert "(51)" in fj.desired_trajectory.__doc__
-    assert "(5)" in fj._plant.coulomb_torque.__doc__
+    assert "(5)" in fj._plant.plant.coulomb_torque.__doc__

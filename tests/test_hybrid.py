@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 
 import flexjax as fj
-from flexjax._hybrid import hybrid_step, initial_modes
-from flexjax._plant import PlantState, plant_constants, rk4_step
+from flexjax._plant.hybrid import hybrid_step, initial_modes
+from flexjax._plant.plant import PlantState, plant_constants, rk4_step
 
 ROOT = Path(__file__).resolve().parents[1]
 STUDY = json.loads((ROOT / "docs" / "data" / "paper_integration" / "tune_study.json").read_text())

@@ -19,8 +19,8 @@ def _no_simulation(monkeypatch):
     def refuse(*args, **kwargs):
         raise AssertionError("a simulation started")
 
-    monkeypatch.setattr(fj._simulate, "_run_jit", refuse)
-    monkeypatch.setattr(fj._batch, "_compiled", refuse)
+    monkeypatch.setattr(fj._loop.simulate, "_run_jit", refuse)
+    monkeypatch.setattr(fj._batch.batch, "_compiled", refuse)
 
 
 def _mass(values):
@@ -179,7 +179,7 @@ def test_memory_estimate_refuses_before_any_work(monkeypatch):
 
 
 def test_memory_estimate_counts_the_gl_slab_and_series():
-    shared, per_scenario = fj._memory.run_bytes(
+    shared, per_scenario = fj._loop.memory.run_bytes(
         fj.Config(surface="pd_mu"), series_values=14, batched_orders=False
     )
     n_total, n_old = 10_100, 10_000  # 10,001 samples padded to blocks of 100
@@ -188,10 +188,10 @@ def test_memory_estimate_counts_the_gl_slab_and_series():
     # per signal: the carried history (n_total + one block) and the zero-padded history
     # that begin_block reads (n_total + n_old)
     assert per_scenario["gl operator state"] >= 2 * ((n_total + 100) + (n_total + n_old)) * 8
-    _, batched = fj._memory.run_bytes(fj.Config(surface="pd_mu"), series_values=0,
+    _, batched = fj._loop.memory.run_bytes(fj.Config(surface="pd_mu"), series_values=0,
                                       batched_orders=True)  # fmt: skip
     assert batched["series"] == 0 and batched["gl operator weights"] > 0
-    _, soe = fj._memory.run_bytes(fj.Config(fractional="soe"), series_values=0,
+    _, soe = fj._loop.memory.run_bytes(fj.Config(fractional="soe"), series_values=0,
                                   batched_orders=True)  # fmt: skip
     assert soe["soe operator weights"] == 0
 

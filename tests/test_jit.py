@@ -6,7 +6,7 @@ import pytest
 from helpers import rel_err
 
 import flexjax as fj
-from flexjax._simulate import _run
+from flexjax._loop.simulate import _run
 
 # Eager execution dispatches every primitive separately (~20 s of one-off primitive compiles,
 # then ~70 ms per sample on this machine), so the eager run is kept to 21 samples. To make
@@ -94,9 +94,9 @@ def test_concrete_calls_compile_without_checkpoints_and_agree_with_them():
         traced = jax.jit(lambda p, c=cfg: fj.simulate(p, c, series=False).metrics)(params)
         for name, a, b in zip(fj.Metrics._fields, concrete, traced):
             np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-12, err_msg=name)
-    cached = fj._simulate._run_jit._cache_size()
+    cached = fj._loop.simulate._run_jit._cache_size()
     fj.simulate(params, config.replace(surface="pd"), series=False)
     key = (params, config.replace(surface="pd").primal(), False, fj.known_zeros(params))
-    assert fj._simulate._run_jit._cache_size() == cached  # the primal program, reused
-    fj._simulate._run_jit(*key)  # and it is the primal one: no new compile
-    assert fj._simulate._run_jit._cache_size() == cached
+    assert fj._loop.simulate._run_jit._cache_size() == cached  # the primal program, reused
+    fj._loop.simulate._run_jit(*key)  # and it is the primal one: no new compile
+    assert fj._loop.simulate._run_jit._cache_size() == cached

@@ -7,7 +7,7 @@ import pytest
 from scipy.special import gamma
 
 import flexjax as fj
-from flexjax._oustaloup import Oustaloup
+from flexjax._fractional.oustaloup import Oustaloup
 
 W_B, W_H = 1e-3, 1e3
 

@@ -9,7 +9,7 @@ import numpy as np
 import scipy.linalg
 
 import flexjax as fj
-from flexjax._plant import PlantState, plant_rhs, rk4_step
+from flexjax._plant.plant import PlantState, plant_rhs, rk4_step
 
 REST = PlantState(*(jnp.zeros(()) for _ in range(4)))
 NO_WALL = fj.Environment(k_e=0.0, v_e=0.0)  # F_e = 0 whatever the tip does

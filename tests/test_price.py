@@ -9,7 +9,7 @@ import pytest
 
 import flexjax as fj
 import tuning as tu
-from flexjax import _metrics
+from flexjax._loop import metrics as _metrics
 
 SPACE = tu.Space.create()
 BASE = fj.preset("paper")

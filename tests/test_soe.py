@@ -11,7 +11,7 @@ import pytest
 from helpers import rel_err
 
 import flexjax as fj
-from flexjax._soe import SumOfExponentials, tail_weights
+from flexjax._fractional.soe import SumOfExponentials, tail_weights
 
 N = 10_001  # samples of a 10 s run at T = 1 ms
 DT = 1e-3
@@ -94,7 +94,7 @@ def test_scan_equals_full_memory_gl():
 
 
 def test_block_interface_equals_blocked_gl():
-    # the layout of flexjax._simulate: a padded run of blocks, begin_block at each start
+    # the layout of flexjax._loop.simulate: a padded run of blocks, begin_block at each start
     n_samples, block = 1001, 100
     n_total = -(-n_samples // block) * block
     orders = [0.9, 0.1, -0.9, 0.2]

@@ -104,14 +104,14 @@ def test_an_unwritable_price_cache_is_found_before_the_measurement(tmp_path, mon
 @pytest.mark.parametrize("value", ["off", "FALSE", "0", "no"])
 def test_the_compilation_cache_variable_turns_it_off(monkeypatch, value):
     monkeypatch.setenv("FLEXJAX_COMPILATION_CACHE", value)
-    assert fj._compile.compilation_cache_wanted() is False
+    assert fj._batch.compile.compilation_cache_wanted() is False
 
 
 @pytest.mark.parametrize("value", ["of", "2", "enabled"])
 def test_another_word_for_the_compilation_cache_is_refused(monkeypatch, value):
     monkeypatch.setenv("FLEXJAX_COMPILATION_CACHE", value)
     with pytest.raises(ValueError, match=f"FLEXJAX_COMPILATION_CACHE = '{value}'; allowed: 1"):
-        fj._compile.compilation_cache_wanted()
+        fj._batch.compile.compilation_cache_wanted()
 
 
 def test_a_resume_refused_for_its_price_names_the_price(tmp_path):

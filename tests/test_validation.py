@@ -201,7 +201,7 @@ SHORT = fj.Config(surface="pd_mu", horizon=4.0, t_c=3.0, t_p=3.5, t_steady=3.8, 
 @settings(max_examples=20, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(valid)
 def test_valid_parameters_give_finite_metrics_or_a_status(values):
-    params = fj._scenarios.set_values(fj.preset("paper"), values)
+    params = fj._batch.scenarios.set_values(fj.preset("paper"), values)
     metrics = fj.simulate(params, SHORT, series=False).metrics
     assert int(metrics.status) in (fj.OK, fj.SATURATED, fj.DIVERGED)
     for name in ("e_p_deg", "e_f_N", "rmse", "rmsv_V", "f_steady_N", "u_max_V"):

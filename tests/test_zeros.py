@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 import flexjax as fj
-from flexjax._simulate import _run
-from flexjax._zeros import known_zeros
+from flexjax._loop.simulate import _run
+from flexjax._plant.zeros import known_zeros
 
 CONFIG = fj.Config(surface="pd_mu", horizon=4.0, t_c=3.0, t_p=3.5, t_steady=3.8)
 

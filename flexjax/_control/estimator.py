@@ -10,8 +10,8 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from ._params import Plant
-from ._plant import PlantState, coupling_torque, link_damping
+from .._plant.params import Plant
+from .._plant.plant import PlantState, coupling_torque, link_damping
 
 
 class Estimate(NamedTuple):

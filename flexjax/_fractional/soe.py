@@ -66,9 +66,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ._fractional import gl_weights
-from ._operator import FractionalOperator
-from ._pytree import is_integer
+from .._base.pytree import is_integer
+from .gl import gl_weights
+from .operator import FractionalOperator
 
 ORDER_RANGE = (-1.0, 2.0)
 

@@ -10,7 +10,7 @@ from typing import NamedTuple
 
 import jax.numpy as jnp
 
-from ._params import Impedance, Plant
+from .._plant.params import Impedance, Plant
 
 
 class ImpedanceState(NamedTuple):

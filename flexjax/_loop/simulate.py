@@ -1,6 +1,6 @@
 """The closed loop of Fig. 3 as one jitted ``lax.scan`` over the samples t_k = k T.
 
-Per sample (SPEC, "Per step, in order") the stages of ``_stages``: estimate (Block II
+Per sample (SPEC, "Per step, in order") the stages of ``stages.py``: estimate (Block II
 estimates and the contact mode), control (Block III reference, histories, sliding surface,
 control law), advance (one RK4 step of the plant with V held, then Euler steps of the
 observer and the impedance filter), guard, and the metric sums.
@@ -15,18 +15,21 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ._config import Config
-from ._hybrid import initial_modes
-from ._impedance import ImpedanceState
-from ._memory import check_fits
-from ._metrics import Metrics, finalize, init_sums
-from ._operator import BLOCK_SUMS
-from ._operators import get_operator
-from ._params import Params
-from ._plant import PlantState, plant_constants
-from ._schedule import core_ndims, is_schedule, n_knots
-from ._sliding import nominal_model
-from ._stages import (
+from .._control.impedance import ImpedanceState
+from .._control.schedule import core_ndims, is_schedule, n_knots
+from .._control.sliding import nominal_model
+from .._control.surfaces import get_surface
+from .._control.trajectory import desired_trajectory
+from .._fractional.operator import BLOCK_SUMS
+from .._fractional.operators import get_operator
+from .._plant.hybrid import initial_modes
+from .._plant.params import Params
+from .._plant.plant import PlantState, plant_constants
+from .._plant.zeros import known_zeros
+from .config import Config
+from .memory import check_fits
+from .metrics import Metrics, finalize, init_sums
+from .stages import (
     LoopState,
     Motion,
     Run,
@@ -38,9 +41,6 @@ from ._stages import (
     guard,
     record,
 )
-from ._surfaces import get_surface
-from ._trajectory import desired_trajectory
-from ._zeros import known_zeros
 
 
 class Series(NamedTuple):

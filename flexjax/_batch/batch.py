@@ -12,20 +12,20 @@ import jax.numpy as jnp
 import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
-from ._compile import compiler_options
-from ._config import Config
-from ._distributed import check_same_everywhere, gather_rows, process_checkpoint, process_share
-from ._files import save_npz_atomic
-from ._fingerprint import fingerprint
-from ._memory import check_fits
-from ._params import Params
-from ._paths import check_checkpoint, load_npz
-from ._progress import Progress
-from ._pytree import is_integer
-from ._scenarios import Batch
-from ._schedule import core_ndims, n_knots
-from ._simulate import Result, Series, _run, check_config
-from ._zeros import known_zeros
+from .._base.pytree import is_integer
+from .._control.schedule import core_ndims, n_knots
+from .._io.files import save_npz_atomic
+from .._io.fingerprint import fingerprint
+from .._io.paths import check_checkpoint, load_npz
+from .._io.progress import Progress
+from .._loop.config import Config
+from .._loop.memory import check_fits
+from .._loop.simulate import Result, Series, _run, check_config
+from .._plant.params import Params
+from .._plant.zeros import known_zeros
+from .compile import compiler_options
+from .distributed import check_same_everywhere, gather_rows, process_checkpoint, process_share
+from .scenarios import Batch
 
 DEFAULT_CHUNK = 256  # scenarios per compiled call of simulate_batch
 BATCH_AXIS = "scenarios"  # the vmap axis name of a batch

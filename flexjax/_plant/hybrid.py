@@ -38,8 +38,8 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from ._params import Environment, Plant
-from ._plant import (
+from .params import Environment, Plant
+from .plant import (
     PlantConstants,
     PlantModes,
     PlantState,

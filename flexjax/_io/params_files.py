@@ -7,9 +7,9 @@ import json
 
 import numpy as np
 
-from ._config import Config, plain_scalar
-from ._params import Params, preset
-from ._schedule import Schedule, tile_knots
+from .._control.schedule import Schedule, tile_knots
+from .._loop.config import Config, plain_scalar
+from .._plant.params import Params, preset
 
 _GROUPS = ("plant", "nominal", "environment", "impedance", "gains", "band")
 

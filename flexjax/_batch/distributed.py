@@ -20,7 +20,7 @@ from pathlib import Path
 import jax
 import numpy as np
 
-from ._pytree import is_integer
+from .._base.pytree import is_integer
 
 LOOPBACK = ("127.0.0.1", "localhost", "::1", "[::1]")
 

@@ -7,8 +7,8 @@ import math
 
 import numpy as np
 
-from ._operators import get_operator, operator_names
-from ._surfaces import surface_names
+from .._control.surfaces import surface_names
+from .._fractional.operators import get_operator, operator_names
 
 ANGLE_CHOICES = ("load", "tip")
 INTEGRATIONS = ("hybrid", "paper")

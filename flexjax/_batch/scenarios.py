@@ -14,8 +14,8 @@ import math
 
 import numpy as np
 
-from ._params import Params
-from ._pytree import is_integer, is_real_number, list_to_batch
+from .._base.pytree import is_integer, is_real_number, list_to_batch
+from .._plant.params import Params
 
 GROUPS = ("plant", "nominal", "environment", "impedance", "gains", "band")
 _BARE_SEARCH = ("plant", "environment", "impedance", "gains")
@@ -105,7 +105,7 @@ def grid(base: Params, values: dict) -> Batch:
 def _check_room(n: int, columns: int) -> None:
     """``ValueError`` with the estimate if ``n`` scenarios of ``columns`` drawn parameters
     (float64; drawn, then set in the parameters: twice) would not fit in host memory."""
-    from ._memory import _size, available_bytes
+    from .._loop.memory import _size, available_bytes
 
     needed = 2 * n * columns * 8
     available, source = available_bytes()

@@ -1,7 +1,7 @@
 """Inner loop: sliding surfaces, control law and disturbance observer, eqs. (27)-(40).
 
 Everything is written on the load angle (26)-(28). One general control law
-u = u_eq + u_n + u_s (31)-(35) serves every surface (``_surfaces``: each gives sigma and
+u = u_eq + u_n + u_s (31)-(35) serves every surface (``_control/surfaces.py``: each gives sigma and
 the terms P, Q of (32)); it reduces to (A.3), (A.6) and (A.10) (with the corrected
 theta_r terms of (A.3)).
 """
@@ -12,9 +12,9 @@ from typing import NamedTuple
 
 import jax.numpy as jnp
 
-from ._params import Gains, Plant
-from ._plant import link_damping
-from ._surfaces import SurfaceTerms
+from .._plant.params import Gains, Plant
+from .._plant.plant import link_damping
+from .surfaces import SurfaceTerms
 
 
 class NominalModel(NamedTuple):

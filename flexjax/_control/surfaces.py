@@ -15,8 +15,8 @@ from typing import NamedTuple
 
 import jax.numpy as jnp
 
-from ._params import Gains
-from ._registry import Registry
+from .._base.registry import Registry
+from .._plant.params import Gains
 
 # The fractional orders of the built-in surfaces, by name, from the gains.
 ORDER_VALUES = {

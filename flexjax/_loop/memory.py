@@ -16,9 +16,9 @@ import os
 import jax
 import numpy as np
 
-from ._config import Config
-from ._operators import get_operator
-from ._surfaces import get_surface
+from .._control.surfaces import get_surface
+from .._fractional.operators import get_operator
+from .config import Config
 
 # Free bytes to assume instead of measuring (tests; or to overrule a wrong measurement).
 OVERRIDE = "FLEXJAX_AVAILABLE_MEMORY"

@@ -15,7 +15,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from ._operator import FractionalOperator
+from .operator import FractionalOperator
 
 
 def oustaloup_zpk(alpha, omega_b, omega_h, order: int):

@@ -31,8 +31,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ._params import Gains, ScheduledGains
-from ._pytree import describe_range, is_integer
+from .._base.pytree import describe_range, is_integer
+from .._plant.params import Gains, ScheduledGains
 
 KINDS = ("time", "contact")
 _METADATA = {f.name: f.metadata for f in dataclasses.fields(Gains)}

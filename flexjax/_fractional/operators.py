@@ -3,11 +3,11 @@ any operator given to :func:`register_operator`."""
 
 from __future__ import annotations
 
-from ._fractional import GrunwaldLetnikov
-from ._operator import FractionalOperator
-from ._oustaloup import Oustaloup
-from ._registry import Registry
-from ._soe import SumOfExponentials
+from .._base.registry import Registry
+from .gl import GrunwaldLetnikov
+from .operator import FractionalOperator
+from .oustaloup import Oustaloup
+from .soe import SumOfExponentials
 
 _OPERATORS = Registry("fractional operator")
 

@@ -11,7 +11,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from ._params import Environment, Plant
+from .params import Environment, Plant
 
 
 class PlantState(NamedTuple):
@@ -24,7 +24,7 @@ class PlantState(NamedTuple):
 
 
 class PlantModes(NamedTuple):
-    """The discrete state of the hybrid plant (``_hybrid``), int32.
+    """The discrete state of the hybrid plant (``hybrid``), int32.
 
     slip: friction mode of (5): +1 / -1 sliding with the sign of the motor rate (friction
         Gamma_c slip), 0 stuck (theta_l' = theta_l'' = 0, the friction holding the motor);

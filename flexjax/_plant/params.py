@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 
-from ._pytree import bounded, pytree_dataclass
+from .._base.pytree import bounded, pytree_dataclass
 
 POS = dict(low=0.0, low_open=True)
 NONNEG = dict(low=0.0)

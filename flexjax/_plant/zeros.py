@@ -14,7 +14,7 @@ from __future__ import annotations
 import jax
 import numpy as np
 
-from ._params import Params
+from .params import Params
 
 TERMS = ("g", "alpha")  # Plant fields whose zero removes a term
 

@@ -16,7 +16,7 @@ import jax
 import jax.numpy as jnp
 from jax.ad_checkpoint import checkpoint_name
 
-from ._operator import BLOCK_SUMS, FractionalOperator
+from .operator import BLOCK_SUMS, FractionalOperator
 
 
 def gl_weights(order, n: int, dtype=None):

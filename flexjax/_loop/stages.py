@@ -4,7 +4,7 @@
   with the contact mode, at the current state and the previous held voltage;
 * ``control``: Block III reference (19)-(23), errors (26)-(28), fractional operators,
   the sliding surface and the control law (31)-(40);
-* ``advance``: the plant over the sample with V held (``_hybrid``, or the paper's RK4 with
+* ``advance``: the plant over the sample with V held (``_plant/hybrid.py``, or the paper's RK4 with
   (5) in every stage), Euler steps of the observer (40) and
   the impedance filter (20);
 * ``guard``: once a scenario leaves the finite, bounded region it keeps its last state
@@ -22,15 +22,22 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from ._config import Config
-from ._estimator import Estimate, contact_gate
-from ._estimator import estimate as block_ii
-from ._hybrid import hybrid_step
-from ._impedance import ImpedanceState, Reference, impedance_step, inverse_stiffness, reference
-from ._metrics import MetricSums, accumulate
-from ._operator import FractionalOperator
-from ._params import Params
-from ._plant import (
+from .._control.estimator import Estimate, contact_gate
+from .._control.estimator import estimate as block_ii
+from .._control.impedance import (
+    ImpedanceState,
+    Reference,
+    impedance_step,
+    inverse_stiffness,
+    reference,
+)
+from .._control.schedule import Schedule
+from .._control.sliding import Control, NominalModel, control_law
+from .._control.surfaces import Surface, SurfaceTerms
+from .._fractional.operator import FractionalOperator
+from .._plant.hybrid import hybrid_step
+from .._plant.params import Params
+from .._plant.plant import (
     PlantConstants,
     PlantModes,
     PlantState,
@@ -41,9 +48,8 @@ from ._plant import (
     rk4_step,
     wall_force,
 )
-from ._schedule import Schedule
-from ._sliding import Control, NominalModel, control_law
-from ._surfaces import Surface, SurfaceTerms
+from .config import Config
+from .metrics import MetricSums, accumulate
 
 RAD2DEG = 180.0 / jnp.pi
 

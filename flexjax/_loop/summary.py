@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ._metrics import DIVERGED, SATURATED, Metrics
+from .metrics import DIVERGED, SATURATED, Metrics
 
 STAT_FIELDS = ("e_p_deg", "e_f_N", "rmse", "rmsv_V", "u_max_V", "force_error_N")
 

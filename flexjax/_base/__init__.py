@@ -1,0 +1,2 @@
+"""What every block builds on: frozen dataclasses registered as pytrees, validated at
+construction, and the name registries of the extension points."""
