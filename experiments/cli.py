@@ -36,20 +36,22 @@ class Command(NamedTuple):
 
 COMMANDS: dict[str, Command] = {
     "simulate": Command("experiments.simulate", "one closed-loop run; print its metrics"),
-    "table3": Command("experiments.table3", "Table III: the four surfaces beside the paper"),
-    "fig7": Command("experiments.fig7", "Fig. 7: transient response of the four surfaces"),
-    "tune": Command("experiments.tune", "gradient tuning of the gains vs CMA-ES and random search"),
+    "table3": Command("experiments.paper.table3", "Table III: the four surfaces beside the paper"),
+    "fig7": Command("experiments.paper.fig7", "Fig. 7: transient response of the four surfaces"),
+    "tune": Command(
+        "experiments.tune.command", "gradient tuning of the gains vs CMA-ES and random search"
+    ),
     "tune-study": Command(
-        "experiments.tune_study", "every tuning method on every problem, several seeds (JSON)"
+        "experiments.tune.study", "every tuning method on every problem, several seeds (JSON)"
     ),
     "landscape": Command(
-        "experiments.tune_landscape", "J along segments between tuned optima, both integrations"
+        "experiments.tune.landscape", "J along segments between tuned optima, both integrations"
     ),
-    "fig8": Command("experiments.fig8", "Fig. 8: environment stiffness k_e sweep"),
-    "fig9": Command("experiments.fig9", "Fig. 9: environment damping v_e sweep"),
-    "fig10": Command("experiments.fig10", "Fig. 10: hypothetical stiffness k_e* sweep"),
-    "fig11": Command("experiments.fig11", "Fig. 11: payload m x viscous friction v"),
-    "fig12": Command("experiments.fig12", "Fig. 12: observer on vs conventional SMC"),
+    "fig8": Command("experiments.paper.fig8", "Fig. 8: environment stiffness k_e sweep"),
+    "fig9": Command("experiments.paper.fig9", "Fig. 9: environment damping v_e sweep"),
+    "fig10": Command("experiments.paper.fig10", "Fig. 10: hypothetical stiffness k_e* sweep"),
+    "fig11": Command("experiments.paper.fig11", "Fig. 11: payload m x viscous friction v"),
+    "fig12": Command("experiments.paper.fig12", "Fig. 12: observer on vs conventional SMC"),
     "robustness": Command(
         "experiments.robustness", "Monte Carlo report over random plants and environments"
     ),

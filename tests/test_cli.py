@@ -161,8 +161,9 @@ def _fresh_python(code: str) -> subprocess.CompletedProcess:
 
 def test_command_modules_import_neither_cli_nor_a_backend():
     """A notebook may import any command module: none imports the CLI or picks a backend."""
-    names = "simulate table3 fig7 fig8 fig9 fig10 fig11 fig12 robustness figures plotting style"
-    modules = [f"experiments.{name}" for name in names.split()]
+    paper = "table3 fig7 fig8 fig9 fig10 fig11 fig12 figures"
+    modules = [f"experiments.paper.{name}" for name in paper.split()]
+    modules += [f"experiments.{name}" for name in "simulate robustness plotting style".split()]
     proc = _fresh_python(
         "import importlib, sys, matplotlib\n"
         f"for name in {modules!r}:\n"

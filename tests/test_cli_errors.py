@@ -185,7 +185,7 @@ def test_count_out_of_range(command, work, no_simulation, capsys):
 
 
 def test_tune_options_are_checked_by_the_library_too():
-    from experiments.tune import Options
+    from experiments.tune.command import Options
 
     with pytest.raises(ValueError, match="--n-held-out 0"):
         Options(n_held_out=0)
@@ -278,7 +278,8 @@ def test_schedule_knot_count_may_be_a_numpy_integer():
 
 
 def test_tune_resume_with_another_budget_is_refused_before_any_run(work, capsys, no_simulation):
-    from experiments import tune, tune_setup
+    from experiments.tune import command as tune
+    from experiments.tune import setup as tune_setup
 
     opts = tune.Options(budget=64, price="model", out_dir=work / "t")
     base = fj.preset("paper")

@@ -15,7 +15,8 @@ import math
 
 import pytest
 
-from experiments import cli, fig9, fig10, fig11, fig12, figures, robustness, sweep
+from experiments import cli, robustness, sweep
+from experiments.paper import fig9, fig10, fig11, fig12, figures
 
 PNG = b"\x89PNG\r\n\x1a\n"
 STATUSES = {"ok", "saturated", "diverged"}

@@ -11,7 +11,9 @@ import pytest
 
 import flexjax as fj
 import tuning as tu
-from experiments import cli, tune, tune_setup
+from experiments import cli
+from experiments.tune import command as tune
+from experiments.tune import setup as tune_setup
 
 # A short scenario (0.5 s, windows clipped to it) with gains that differ from Table II's.
 HORIZON = dict(horizon=0.5, t_c=0.5, t_p=0.5, t_steady=0.5)

@@ -180,7 +180,7 @@ def test_landscape_description_finds_minima_jumps_and_agreement():
     """``describe`` on curves with known answers: a parabola (one minimum, no jump, its exact
     derivative agreeing with the central difference), the same with a step (one jump), and
     a wrong derivative (no agreement)."""
-    from experiments.tune_landscape import describe
+    from experiments.tune.landscape import describe
 
     t = np.linspace(0, 1, 2001)
     parabola = (t - 0.3) ** 2
@@ -231,7 +231,8 @@ def test_reported_study_J_is_what_a_fresh_simulate_of_its_params_file_gives(prob
     """Every method's best run of the committed study: its gains written as a params file
     (what ``flexjax tune`` writes) and run by ``flexjax simulate --params`` give the J the
     study reports (RMSE + RMSV on the exact model, direct full-memory GL sums)."""
-    from experiments import cli, tune_setup
+    from experiments import cli
+    from experiments.tune import setup as tune_setup
 
     entry = json.loads(STUDY_FILE.read_text())["problems"][problem]
     prob = tu.problem(problem)
@@ -303,7 +304,7 @@ def test_reference_runs_are_all_kept_in_j_star():
     all runs and all reference runs (an earlier file's single ``reference`` included)."""
     import argparse
 
-    from experiments.tune_study import _reference
+    from experiments.tune.study import _reference
 
     def run(J):
         return {"J": J}

@@ -130,7 +130,7 @@ def test_a_resume_refused_for_its_price_names_the_price(tmp_path):
 
 
 def test_tune_resume_charges_its_checkpoints_price_or_refuses_before_measuring(tmp_path):
-    from experiments.tune import CHECKPOINTS, _checkpoint_price
+    from experiments.tune.command import CHECKPOINTS, _checkpoint_price
 
     assert _checkpoint_price(tmp_path) is None  # no checkpoint: measured as usual
     tuned, cmaes = (tmp_path / CHECKPOINTS[k] for k in ("tuned", "cmaes"))
@@ -146,7 +146,7 @@ def test_tune_resume_charges_its_checkpoints_price_or_refuses_before_measuring(t
 
 
 def test_the_robustness_verdict_names_where_the_tuned_gains_are_worse():
-    from experiments.tune_report import robustness_verdict
+    from experiments.tune.report import robustness_verdict
 
     paper = {"n": 64, "J": 3.2, "J_worst": 13.8, "n_diverged": 0, "fraction_regulating": 0.86}
     better = {**paper, "J": 2.9, "J_worst": 13.6}

@@ -7,7 +7,7 @@ an equal wall-clock budget:
 
     sims(gradient) = ceil(t_gradient(mode, n, d) / t_simulation(d, n)),
 
-with the times of :data:`MEASURED` (``python -m experiments.tuning_cost`` measured them through
+with the times of :data:`MEASURED` (``python -m experiments.tune.cost`` measured them through
 the tuners' own compiled calls; :func:`measure_cost` times closures with the scenarios compiled
 in, whose populations run ~1.6x faster, so it is for comparisons, not for the model; 2 CPU
 cores, float64, PD^mu, 10 s, ``fractional="soe"`` full memory, best of 2 after compile; a
@@ -23,7 +23,7 @@ d      simulation, n = 1 / 8   forward n=1  reverse n=1  forward 8   reverse 8
 96     0.0159 s                1.906 s      0.352 s
 =====  ======================  ===========  ===========  ==========  ==========
 
-(``python -m experiments.tuning_cost`` measures and prints this table.)
+(``python -m experiments.tune.cost`` measures and prints this table.)
 
 Forward mode (``jax.jacfwd``) carries d tangents: on one scenario the scan is bound by its
 per-step overhead and the tangents ride almost free up to d ~ 24, then the work grows

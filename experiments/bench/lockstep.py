@@ -37,7 +37,7 @@ def main(argv=None) -> int:
     import flexjax as fj
     import tuning as tu
 
-    from ..tune_setup import configs
+    from ..tune.setup import configs
 
     base = fj.preset("paper")
     _, config = configs("pd_mu", None, False)

@@ -1,4 +1,4 @@
-"""Several starts for the quasi-Newton search on nominal PD^mu (``experiments.multistart``).
+"""Several starts for the quasi-Newton search on nominal PD^mu (``experiments.tune.multistart``).
 
 The tuning study's d = 6 runs end near J = 1.4802 in most seeds, where better pockets exist
 (J = 1.4718 by random search's seed 3, 1.4704 here). Each variant spends the study's budget
@@ -23,9 +23,9 @@ import numpy as np
 
 import flexjax as fj
 
-from .common import enable_x64
+from ..common import enable_x64
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 # (name, explore, distribution, spread, starts, rounds)
 VARIANTS = (
     ("quasi-newton alone", 0, "uniform", 0.0, 1, 1),
@@ -126,7 +126,7 @@ def main(argv=None) -> int:
     for name, J in width["J"].items():
         print(f"  best point, {name:5s} z {width['z_moves']}: " + " ".join(f"{j:.4f}" for j in J))
     fj.write_json_atomic(args.json, {
-        "command": "python -m experiments.multistart", "budget": BUDGET,
+        "command": "python -m experiments.tune.multistart", "budget": BUDGET,
         "gradient_price": price, "variants": rows, "best": best_run, "pocket": width,
     })  # fmt: skip
     print(f"wrote {args.json}")

@@ -16,9 +16,9 @@ import numpy as np
 
 import flexjax as fj
 
-from . import options
-from .common import RESULTS_DIR, SURFACES, run_surfaces, series_numpy, surface_tex
-from .style import FIGSIZE, RAD2DEG, REF, STYLE, save_figure, surface_color, surface_line
+from .. import options
+from ..common import RESULTS_DIR, SURFACES, run_surfaces, series_numpy, surface_tex
+from ..style import FIGSIZE, RAD2DEG, REF, STYLE, save_figure, surface_color, surface_line
 
 DEFAULT_OUT = RESULTS_DIR / "fig7.png"
 

@@ -21,11 +21,11 @@ import numpy as np
 
 import flexjax as fj
 
+from .. import sweep as sw
+from ..common import RESULTS_DIR, scenario
+from ..plotting import Panel
+from ..style import RAD2DEG
 from . import figures
-from . import sweep as sw
-from .common import RESULTS_DIR, scenario
-from .plotting import Panel
-from .style import RAD2DEG
 
 FIGURE = "Fig. 11"
 NAMES = ("m", "v")

@@ -30,10 +30,10 @@ from pathlib import Path
 
 import numpy as np
 
-from . import options
-from .common import RESULTS_DIR, enable_x64
+from .. import options
+from ..common import RESULTS_DIR, enable_x64
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 DEFAULT_STUDY = ROOT / "docs" / "data" / "tune_study.json"
 PROBLEM = "nominal_pd_mu"
 DERIVATIVE_FREE = ("random", "cma-es")
@@ -200,7 +200,7 @@ def describe(curve: dict) -> dict:
 def plot(curves: dict, names: list, out: Path) -> Path:
     import matplotlib.pyplot as plt
 
-    from .style import STYLE, save_figure
+    from ..style import STYLE, save_figure
 
     with plt.rc_context(STYLE):
         fig, axes = plt.subplots(3, len(names), figsize=(4.2 * len(names), 7.2), sharex="col")

@@ -1,4 +1,4 @@
-"""The chattering trade-off of ``flexjax tune`` (``python -m experiments.chatter_tradeoff``).
+"""The chattering trade-off of ``flexjax tune`` (``python -m experiments.tune.chatter_tradeoff``).
 
 ``flexjax tune`` (nominal, PD^mu, its default budget and searches) once per chatter weight w
 of J_i + w * chatter_i; for each run the three winners' J (RMSE + RMSV on the exact model,
@@ -17,10 +17,10 @@ from pathlib import Path
 
 import flexjax as fj
 
-from .style import STYLE, save_figure
-from .tune import Options, run_tune
+from ..style import STYLE, save_figure
+from .command import Options, run_tune
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 WEIGHTS = (0.0, 2.5e-4, 5e-4, 1e-3, 2e-3, 4e-3, 8e-3)
 WINNERS = ("tuned", "cmaes", "random")
 

@@ -13,8 +13,8 @@ from pathlib import Path
 
 import flexjax as fj
 
-from . import options
-from .common import METRIC_KEYS, PAPER_TABLE3, SURFACES, metrics_dict, run_surfaces, surface_text
+from .. import options
+from ..common import METRIC_KEYS, PAPER_TABLE3, SURFACES, metrics_dict, run_surfaces, surface_text
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

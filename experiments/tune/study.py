@@ -27,9 +27,9 @@ import numpy as np
 import flexjax as fj
 import tuning as tu
 
-from . import options
-from .common import RESULTS_DIR, enable_x64
-from .tune_study_report import format_markdown, format_summary, plot_problem, plot_sweep
+from .. import options
+from ..common import RESULTS_DIR, enable_x64
+from .study_report import format_markdown, format_summary, plot_problem, plot_sweep
 
 DEFAULT_PROBLEMS = ("nominal_pd_mu", "scheduled_pd_mu", "robust_pd_mu")
 

@@ -21,7 +21,7 @@ import numpy as np
 import flexjax as fj
 import tuning as tu
 
-from . import options
+from .. import options
 
 METHODS = ("quasi-newton", "gradient-cma-es", "guided", "gradient")  # the first is the default
 DEFAULT_METHOD = METHODS[0]  # the tuning study's winner (docs/tuning.md)

@@ -1,4 +1,4 @@
-"""Measure the cost model of tuning/_cost.py: ``python -m experiments.tuning_cost``.
+"""Measure the cost model of tuning/_cost.py: ``python -m experiments.tune.cost``.
 
 For each number of tunables d (the scheduled PD^mu problem, K = d / 6 knots) and scenarios
 n, times (best of ``--repeats``, compile excluded, ``block_until_ready``) through the calls
@@ -16,7 +16,7 @@ import time
 
 import numpy as np
 
-from .common import enable_x64
+from ..common import enable_x64
 
 
 def _best(fn, repeats: int) -> tuple[float, float]:
@@ -63,7 +63,7 @@ def measure(dims=(6, 24, 48, 96), batch_dims=(6, 48), repeats: int = 3, popsize:
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m experiments.tuning_cost", description=__doc__)
+    parser = argparse.ArgumentParser(prog="python -m experiments.tune.cost", description=__doc__)
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--json", default=None, help="write the measured table here")
     args = parser.parse_args(argv)

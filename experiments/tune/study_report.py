@@ -8,7 +8,7 @@ import numpy as np
 
 import tuning as tu
 
-from .style import STYLE, save_figure
+from ..style import STYLE, save_figure
 
 FLOOR = 1e-5  # J - J* below this is drawn at it (log axis)
 COLORS = {

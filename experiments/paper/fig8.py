@@ -18,9 +18,9 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from . import sweep as sw
+from .. import sweep as sw
+from ..plotting import Panel
 from .figures import SweepFigure
-from .plotting import Panel
 
 DETAIL = (2.95, 3.45)  # s: the collision (contact at 3 s)
 

@@ -24,9 +24,9 @@ from typing import NamedTuple
 import flexjax as fj
 import tuning as tu
 
-from . import options
-from .common import METRIC_KEYS, PAPER_TABLE3, enable_x64, metrics_dict, surface_text
-from .tune_setup import (
+from .. import options
+from ..common import METRIC_KEYS, PAPER_TABLE3, enable_x64, metrics_dict, surface_text
+from .setup import (
     configs,
     method_of,
     objective_of,
@@ -152,7 +152,7 @@ def run_surfaces(opts) -> dict:
 
 
 def evaluate(params: fj.Params, config: fj.Config) -> dict:
-    """Table III's metrics of one run (:func:`experiments.table3.run_table3`'s row)."""
+    """Table III's metrics of one run (:func:`experiments.paper.table3.run_table3`'s row)."""
     return metrics_dict(fj.simulate(params, config, series=False).metrics, METRIC_KEYS)
 
 

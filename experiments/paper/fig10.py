@@ -14,10 +14,10 @@ kappa = k_e* l, far below F_d; k_e* = 20 is still creeping up at t_f.
 
 from __future__ import annotations
 
-from . import sweep as sw
+from .. import sweep as sw
+from ..plotting import Panel, sigma_label
+from ..style import RAD2DEG
 from .figures import SweepFigure, off_scale
-from .plotting import Panel, sigma_label
-from .style import RAD2DEG
 
 NAME = "k_e_star"
 

@@ -21,11 +21,11 @@ import numpy as np
 
 import flexjax as fj
 
+from .. import sweep as sw
+from ..common import RESULTS_DIR, surface_tex, surface_text
+from ..style import RAD2DEG
 from . import figures
-from . import sweep as sw
-from .common import RESULTS_DIR, surface_tex, surface_text
 from .fig10 import panels
-from .style import RAD2DEG
 
 FIGURE = "Fig. 12"
 DEFAULT_OUT = RESULTS_DIR / "fig12.png"

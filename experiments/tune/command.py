@@ -20,13 +20,13 @@ Writes into ``--out-dir``: ``tune.json`` (the results), ``history_<method>.csv/.
 ``convergence.png`` (best J against simulations, all three methods), ``transients.png``
 (Fig. 7-like panels: Table II, gradient-tuned and CMA-ES gains), ``params_<method>.json``
 (the gains of each method with the exact Config they are reported on, for ``--params`` of
-the other commands; experiments/tune_setup.py) and the checkpoints that
+the other commands; experiments/tune/setup.py) and the checkpoints that
 ``--resume`` continues from (``checkpoint_tuned.npz``, ``checkpoint_cmaes.npz``). Both are
 fingerprinted with everything their run depends on (the objective, the start and the
 method's settings: iterations, learning rate, popsize, seed, budget, ...): a corrupt one or
 another run's is an error naming the file, never reused; ``--fresh`` starts over. The
 options, the output folder and every file in it are checked before the first run.
-``--surface all`` tunes every surface by ``--method`` (experiments/tune_surfaces.py).
+``--surface all`` tunes every surface by ``--method`` (experiments/tune/surfaces.py).
 """
 
 from __future__ import annotations
@@ -43,10 +43,12 @@ import numpy as np
 import flexjax as fj
 import tuning as tu
 
-from . import options, tune_setup, tune_surfaces
-from .common import RESULTS_DIR, enable_x64
-from .tune_report import format_table, plot_convergence, plot_transients, robustness_verdict
-from .tune_setup import (
+from .. import options
+from ..common import RESULTS_DIR, enable_x64
+from . import setup as tune_setup
+from . import surfaces as tune_surfaces
+from .report import format_table, plot_convergence, plot_transients, robustness_verdict
+from .setup import (
     DEFAULT_METHOD,
     METHOD_TEXT,
     METHODS,

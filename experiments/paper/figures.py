@@ -12,12 +12,12 @@ from pathlib import Path
 
 import flexjax as fj
 
-from . import options
-from . import sweep as sw
-from .common import RESULTS_DIR, surface_tex
-from .plotting import Curve, Panel, plot_grid, save_curves
-from .plotting import sweep_curves as sequential_curves
-from .style import RAD2DEG, save_figure
+from .. import options
+from .. import sweep as sw
+from ..common import RESULTS_DIR, surface_tex
+from ..plotting import Curve, Panel, plot_grid, save_curves
+from ..plotting import sweep_curves as sequential_curves
+from ..style import RAD2DEG, save_figure
 
 SURFACE_NOTE = ", as the paper from section 6.2 on"
 

@@ -11,7 +11,7 @@ import numpy as np
 import flexjax as fj
 import tuning as tu
 
-from .style import RAD2DEG, STYLE, save_figure
+from ..style import RAD2DEG, STYLE, save_figure
 
 METHODS = ("paper", "tuned", "cmaes", "random")
 METHOD_TEXT = {
@@ -146,7 +146,7 @@ def plot_convergence(results: dict, out: Path) -> Path:
 def plot_transients(space, points: dict, *, base, config, out: Path) -> Path:
     """Fig. 7-like panels on the nominal scenario: Table II, the gradient-tuned gains and the
     CMA-ES gains (exact model, full memory)."""
-    from .fig7 import plot_panels
+    from ..paper.fig7 import plot_panels
 
     shown = ("paper", "tuned", "cmaes")
     runs = {METHOD_TEXT[m]: tu.series_of(space, points[m], base, config) for m in shown}
