@@ -1,0 +1,6 @@
+"""The independent NumPy float64 reference of the closed loop (it imports nothing of flexjax):
+the plant and its hybrid step, the trajectory and GL operators, the loop and its metrics."""
+
+from .loop import SERIES, SURFACES, metrics_reference, simulate_reference
+
+__all__ = ["SERIES", "SURFACES", "metrics_reference", "simulate_reference"]
