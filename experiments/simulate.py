@@ -81,7 +81,7 @@ def run(args: argparse.Namespace) -> None:
         fj.write_json_atomic(args.json, {"run": record, "metrics": metrics})
         print(f"wrote {args.json}")
     if args.plot is not None:
-        from .paper.fig7 import save_run_plot
+        from .transients import save_run_plot
 
         save_run_plot(args.plot, params, config.surface, result.series, common.format_run(record))
         print(f"wrote {args.plot}")

@@ -1,4 +1,4 @@
-"""The JAX scan against the independent NumPy reference loop (experiments/reference.py)."""
+"""The JAX scan against the independent NumPy reference loop (experiments/reference/)."""
 
 import numpy as np
 import pytest
@@ -39,7 +39,7 @@ CASES = [
 
 
 def test_reference_covers_every_series_and_built_in_surface():
-    """experiments/reference.py keeps its own lists (it imports nothing of flexjax): they
+    """experiments/reference/ keeps its own lists (it imports nothing of flexjax): they
     name the same series and the same built-in surfaces as flexjax."""
     assert tuple(reference.SERIES) == tuple(fj.Series._fields)
     assert tuple(reference.SURFACES) == tuple(fj.SURFACES)

@@ -65,7 +65,7 @@ def test_hat_weights_are_the_piecewise_linear_interpolation():
 @pytest.mark.parametrize("surface", ["pd_mu", "pi_lambda_d_mu"])
 def test_time_schedule_matches_the_reference(surface):
     """Gains and orders scheduled over time: flexjax (GL, full memory) against the plain
-    Python loop of experiments/reference.py with its own interpolation and blended GL sums."""
+    Python loop of experiments/reference/ with its own interpolation and blended GL sums."""
     times = (0.0, 0.6, 1.3, 2.0)
     knots = {
         "S_p": [5.0, 9.0, 3.0, 6.0],

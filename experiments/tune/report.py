@@ -146,7 +146,7 @@ def plot_convergence(results: dict, out: Path) -> Path:
 def plot_transients(space, points: dict, *, base, config, out: Path) -> Path:
     """Fig. 7-like panels on the nominal scenario: Table II, the gradient-tuned gains and the
     CMA-ES gains (exact model, full memory)."""
-    from ..paper.fig7 import plot_panels
+    from ..transients import plot_panels
 
     shown = ("paper", "tuned", "cmaes")
     runs = {METHOD_TEXT[m]: tu.series_of(space, points[m], base, config) for m in shown}
