@@ -86,21 +86,16 @@ def friction_table(quick: bool) -> dict:
 
     import flexjax as fj
 
-    nominal = json.loads(
-        (ROOT / "docs" / "data" / "paper_integration" / "tune_study.json").read_text()
-    )
+    nominal = json.loads((STUDY_ROOT / "paper_integration" / "tune_study.json").read_text())
     methods = nominal["problems"]["nominal_pd_mu"]["methods"]
-
-    def run_of(method, seed):
-        return next(r for r in methods[method]["runs"] if r["seed"] == seed)["gains"]
-
+    gains = {(m, r["seed"]): r["gains"] for m, entry in methods.items() for r in entry["runs"]}
     sets = {
         "Table II": None,
-        "Adam": run_of("adam", 0),
-        "gradient CMA-ES, seed 1": run_of("gradient-cma-es", 1),
-        "gradient CMA-ES, seed 2": run_of("gradient-cma-es", 2),
-        "CMA-ES, seed 1": run_of("cma-es", 1),
-        "random search, seed 4": run_of("random", 4),
+        "Adam": gains["adam", 0],
+        "gradient CMA-ES, seed 1": gains["gradient-cma-es", 1],
+        "gradient CMA-ES, seed 2": gains["gradient-cma-es", 2],
+        "CMA-ES, seed 1": gains["cma-es", 1],
+        "random search, seed 4": gains["random", 4],
     }
     rounded = {k: round(v, 4) for k, v in sets["random search, seed 4"].items()}
     sets["the same, gains rounded to 4 decimals"] = rounded

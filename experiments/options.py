@@ -33,26 +33,26 @@ def count(minimum: int = 1, maximum: int | None = None) -> Callable[[str], int]:
     return parse
 
 
-def positive(text: str) -> float:
-    """An argparse type: a finite number > 0 (rates, caps, durations)."""
+def _finite(text: str, accept: Callable[[float], bool], allowed: str) -> float:
+    """``text`` as a finite float that ``accept`` takes, else ``argparse.ArgumentTypeError``
+    (``allowed``: the condition as the message states it)."""
     try:
         value = float(text)
     except ValueError:
         value = math.nan
-    if not (math.isfinite(value) and value > 0):
-        raise argparse.ArgumentTypeError(f"{text!r}; allowed: a finite number > 0")
+    if not (math.isfinite(value) and accept(value)):
+        raise argparse.ArgumentTypeError(f"{text!r}; allowed: a finite number {allowed}")
     return value
+
+
+def positive(text: str) -> float:
+    """An argparse type: a finite number > 0 (rates, caps, durations)."""
+    return _finite(text, lambda value: value > 0, "> 0")
 
 
 def nonnegative(text: str) -> float:
     """An argparse type: a finite number >= 0 (weights)."""
-    try:
-        value = float(text)
-    except ValueError:
-        value = math.nan
-    if not (math.isfinite(value) and value >= 0):
-        raise argparse.ArgumentTypeError(f"{text!r}; allowed: a finite number >= 0")
-    return value
+    return _finite(text, lambda value: value >= 0, ">= 0")
 
 
 def check_outputs(files: Mapping[str, str | os.PathLike | None]) -> None:

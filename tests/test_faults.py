@@ -74,23 +74,36 @@ def _stamps(folder: Path, names) -> tuple:
     return tuple(os.stat(folder / n).st_mtime_ns if (folder / n).exists() else None for n in names)
 
 
+def _kill_when(proc, written, delay: float, *, poll_s: float, what: str, group=False) -> bool:
+    """Once ``written()`` (checked every ``poll_s`` s; ``what``: the failure if it is not
+    within ``TIMEOUT``), wait ``delay`` s and SIGKILL ``proc`` (``group``: its whole process
+    group) and wait for it. Returns whether it was still running (False: it finished first)."""
+    deadline = time.monotonic() + TIMEOUT
+    while not written() and proc.poll() is None:
+        assert time.monotonic() < deadline, what
+        time.sleep(poll_s)
+    time.sleep(delay)
+    running = proc.poll() is None
+    if running:
+        (os.killpg if group else os.kill)(proc.pid, signal.SIGKILL)
+    proc.communicate(timeout=TIMEOUT)
+    return running
+
+
 def _run_and_kill(args, folder, cache, checkpoints, *, after: int, delay: float) -> bool:
     """Start a run; once it has written its checkpoints ``after`` times, wait ``delay`` s and
     SIGKILL it. Returns whether it was still running (False: it finished first)."""
     proc = _start(args, folder, cache)
-    deadline = time.monotonic() + TIMEOUT
     last, writes = _stamps(folder, checkpoints), 0
-    while writes < after and proc.poll() is None:
-        assert time.monotonic() < deadline, "no checkpoint in time"
+
+    def written() -> bool:
+        nonlocal last, writes
         now = _stamps(folder, checkpoints)
         writes += sum(a != b for a, b in zip(now, last))
         last = now
-        time.sleep(0.001)
-    time.sleep(delay)
-    running = proc.poll() is None
-    if running:
-        os.kill(proc.pid, signal.SIGKILL)
-    proc.communicate(timeout=TIMEOUT)
+        return writes >= after
+
+    running = _kill_when(proc, written, delay, poll_s=0.001, what="no checkpoint in time")
     assert running or proc.returncode == 0, proc.stderr
     return running
 
@@ -181,16 +194,14 @@ def _kill_group_after_write(args, folder, cache, watched, delay: float) -> bool:
     """Start ``args`` in a session of its own; once one of the ``watched`` files (a glob) is
     written, wait ``delay`` s and SIGKILL the whole group (launcher and workers alike)."""
     proc = _start(args, folder, cache, session=True)
-    deadline = time.monotonic() + TIMEOUT
-    while not list(folder.glob(watched)) and proc.poll() is None:
-        assert time.monotonic() < deadline, "nothing written in time"
-        time.sleep(0.005)
-    time.sleep(delay)
-    running = proc.poll() is None
-    if running:
-        os.killpg(proc.pid, signal.SIGKILL)
-    proc.communicate(timeout=TIMEOUT)
-    return running
+    return _kill_when(
+        proc,
+        lambda: bool(list(folder.glob(watched))),
+        delay,
+        poll_s=0.005,
+        what="nothing written in time",
+        group=True,
+    )
 
 
 @pytest.mark.slow

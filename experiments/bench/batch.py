@@ -14,7 +14,7 @@ only: the history is the GL history, not a stored series), the scenarios drawn a
 * memory: each row runs in a fresh process; peak RSS is that process's ``ru_maxrss``
   (JAX import, compile and run), RSS delta is the peak minus the high-water mark just
   before lowering; on an accelerator also the device's ``peak_bytes_in_use``;
-* NumPy: ONE run of the float64 reference loop (``experiments/reference.py``, same surface)
+* NumPy: ONE run of the float64 reference loop (``experiments/reference/``, same surface)
   timed once and multiplied by the batch size (the reference has no batch axis);
 * Numba: the compiled scalar peer (``experiments/bench/numba_loop.py``, exact GL, float64,
   the paper's integration of (5)) on the same scenarios, one per core (``prange``), best of 2
@@ -74,7 +74,7 @@ METHOD = (
     "(ahead of time); run = best of up to N calls of the compiled executable with "
     "block_until_ready; memory: peak RSS (ru_maxrss) of a fresh process per row and its "
     "growth from just before lowering; device peak_bytes_in_use where the device reports "
-    "it; NumPy = one run of experiments/reference.py (float64) x batch size"
+    "it; NumPy = one run of experiments/reference/ (float64) x batch size"
 )
 
 
@@ -275,21 +275,14 @@ def run_bench(
     enable_x64()
     load = load_average()
     log(TABLE.header())
-    options = dict(
-        dtype=dtype,
-        history=history,
-        fractional=fractional,
-        horizon=horizon,
-        devices=devices,
-        integration=integration,
-    )
-    n_steps = Row(surfaces[0], 1, **options).config().n_steps
+    first = Row(surfaces[0], 1, dtype, history, fractional, horizon, devices, integration)
+    n_steps = first.config().n_steps
     rows = []
     for surface in surfaces:
         numpy_s = reference_time(surface, history=history, n_steps=n_steps) if reference else None
         for size in sizes:
             row_of = child_row if isolate else bench_row
-            row = row_of(Row(surface, size, **options), repeats, max_repeat_s)
+            row = row_of(first._replace(surface=surface, size=size), repeats, max_repeat_s)
             if numpy_s is not None:
                 row["numpy_one_s"] = numpy_s
                 add_speedup(row, numpy_s)
@@ -376,14 +369,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    options = dict(
-        dtype=args.dtype,
-        history=args.history,
-        fractional=args.fractional,
-        horizon=args.horizon,
-        devices=args.devices,
-        integration=args.integration,
-    )
+    options = {name: getattr(args, name) for name in Row._fields[2:]}  # dtype ... integration
     if args.child:
         row = Row(args.child[0], int(args.child[1]), **options)
         print(json.dumps(bench_row(row, args.repeats, args.max_repeat_s)))

@@ -168,28 +168,12 @@ def _build(specialised: bool = False):
     def run(p, surface, observer, n_steps, dt, n_hist, stick, windows):
         K1_p, K3_p, v_sat = p[I_K1], p[I_K3], p[i_vsat]
         J_n, v_n, n_n, K_n, m_n = p[i_nom[0]], p[i_nom[1]], p[i_nom[2]], p[i_nom[3]], p[i_nom[4]]
-        l_n, K1_n, xi_n, alpha_n, g_n = (
-            p[i_nom[5]],
-            p[i_nom[6]],
-            p[i_nom[7]],
-            p[i_nom[8]],
-            p[i_nom[9]],
-        )
+        l_n, K1_n, xi_n, alpha_n = p[i_nom[5]], p[i_nom[6]], p[i_nom[7]], p[i_nom[8]]
+        g_n = p[i_nom[9]]
         F_d, k_e_star, v_e_star, threshold = p[i_imp[0]], p[i_imp[1]], p[i_imp[2]], p[i_imp[3]]
-        S_p, S_i, S_d, mu, lam = (
-            p[i_gain[0]],
-            p[i_gain[1]],
-            p[i_gain[2]],
-            p[i_gain[3]],
-            p[i_gain[4]],
-        )
-        k_s, k_st, L_free, L_contact, phi = (
-            p[i_gain[5]],
-            p[i_gain[6]],
-            p[i_gain[7]],
-            p[i_gain[8]],
-            p[i_gain[9]],
-        )
+        S_p, S_i, S_d, mu = p[i_gain[0]], p[i_gain[1]], p[i_gain[2]], p[i_gain[3]]
+        lam, k_s, k_st, L_free = p[i_gain[4]], p[i_gain[5]], p[i_gain[6]], p[i_gain[7]]
+        L_contact, phi = p[i_gain[8]], p[i_gain[9]]
         k_c, k_p, k_ss, t_f = windows[0], windows[1], windows[2], windows[3]
         c = constants(p)
         c_d_n = 2.0 * xi_n * l_n * math.sqrt(m_n * K1_n)
