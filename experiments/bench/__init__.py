@@ -14,7 +14,7 @@ Five tables, each row of tables 1 and 3 in a fresh process (a clean peak RSS):
    ``block_until_ready``; sims/s, steps/s, peak RSS (``ru_maxrss``), x NumPy, and what the
    compiled step body holds (kernels per step: fusions, dots and copies XLA launches per
    sample; transcendental operations per scenario and sample).
-2. The NumPy reference loop (``experiments/reference.py``, float64), one scenario per surface and
+2. The NumPy reference loop (``experiments/reference/``, float64), one scenario per surface and
    history, timed in the same run; table 1's x NumPy is that time x batch / run.
 3. Gradients of a robust cost: J = mean over 64 scenarios (seed 0: k_e 10-1000 N/m and v_e
    0.1-10 N s/m log-uniform, payload m and viscous friction v +-25 %, Coulomb friction

@@ -9,7 +9,7 @@ For each surface, dtype (float64, float32) and Grunwald-Letnikov history (full m
 * run: best of ``--repeats`` calls of the compiled executable, each ended by
   ``block_until_ready``;
 
-beside the best time of the NumPy reference loop (``experiments/reference.py``, float64, same
+beside the best time of the NumPy reference loop (``experiments/reference/``, float64, same
 surface and history) and the difference of RMSE between the two. Run::
 
     python -m experiments.bench core [--json results/bench_core.json]
@@ -39,7 +39,7 @@ BATCH = 1
 METHOD = (
     "trace = jax.jit(f).lower(params) wall time; compile = .compile() wall time (ahead of "
     "time, XLA only); run = best of N calls of the compiled executable with "
-    "block_until_ready; numpy = best of N' runs of experiments/reference.py (float64)"
+    "block_until_ready; numpy = best of N' runs of experiments/reference/ (float64)"
 )
 
 

@@ -268,7 +268,7 @@ def _throughput(result: dict) -> list[str]:
 def _reference(result: dict) -> list[str]:
     rows = result["reference"]
     return [
-        "2. NumPy reference loop (experiments/reference.py, float64, one scenario; timed "
+        "2. NumPy reference loop (experiments/reference/, float64, one scenario; timed "
         "before and after the throughput rows, best of both, x NumPy = best x batch / run)",
         *(REFERENCE.lines(rows) if rows else ["(not run)"]),
     ]
