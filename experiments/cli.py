@@ -115,11 +115,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     prefix = f"{PROG} {args.command}: error: "
     import flexjax as fj
 
+    interrupts = _Interrupts()
     try:
         if threading.current_thread() is threading.main_thread():  # Ctrl-C: KeyboardInterrupt
             signal.signal(signal.SIGINT, signal.default_int_handler)
+            interrupts.watch()
         fj.use_compilation_cache()  # a second run on this machine loads what the first compiled
         code = load(args.command).run(args)
+        if interrupts.swallowed:  # Ctrl-C came, was swallowed, and the command still ended
+            raise KeyboardInterrupt
     except (ValueError, OSError) as exc:
         print(prefix + error_line(exc).replace(prefix, ""), file=sys.stderr)
         return 2
@@ -127,7 +131,44 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"{PROG} {args.command}: interrupted (Ctrl-C); the files it wrote are complete",
               file=sys.stderr)  # fmt: skip
         return 130
+    finally:
+        interrupts.stop()
     return 0 if code is None else int(code)
+
+
+class _Interrupts:
+    """Ctrl-C that Python would lose. A KeyboardInterrupt is raised in whatever Python code
+    the main thread runs; raised inside a garbage-collector callback (JAX registers one) or a
+    finalizer, Python prints it as an "Exception ignored in ..." traceback and goes on. While
+    a command runs, such a KeyboardInterrupt prints nothing: SIGINT is sent again a moment
+    later, so it lands in the command's own code, and a command that still ends is reported
+    interrupted."""
+
+    def __init__(self):
+        self.swallowed = False
+        self._hook = None
+        self._timer = None
+
+    def watch(self) -> None:
+        self._hook = sys.unraisablehook
+        sys.unraisablehook = self._unraisable
+
+    def _unraisable(self, unraisable) -> None:
+        if not issubclass(unraisable.exc_type, KeyboardInterrupt):
+            self._hook(unraisable)
+            return
+        self.swallowed = True
+        if self._timer is None or not self._timer.is_alive():  # not from here: the hook may
+            self._timer = threading.Timer(0.01, signal.raise_signal, (signal.SIGINT,))
+            self._timer.daemon = True  # itself run inside the next collector callback
+            self._timer.start()
+
+    def stop(self) -> None:
+        if self._timer is not None:
+            self._timer.cancel()
+        if self._hook is not None:
+            sys.unraisablehook = self._hook
+            self._hook = None
 
 
 def error_line(exc: ValueError | OSError) -> str:

@@ -306,3 +306,46 @@ def test_ctrl_c_at_any_moment_is_one_line_and_130(tmp_path, after_s):
     assert proc.returncode == 130, err
     assert "Traceback" not in err and len(err.strip().splitlines()) == 1, err
     assert "interrupted (Ctrl-C)" in err
+
+
+def test_ctrl_c_swallowed_by_a_collector_callback_still_interrupts(monkeypatch, capsys):
+    """Ctrl-C that lands while a garbage-collector callback runs (JAX registers one) is not
+    lost: Python would print it as "Exception ignored in ..." and go on; the command line
+    prints nothing for it, sends SIGINT again, and the command ends with 130 and one line."""
+    import gc
+    import threading
+    import time
+    import types
+
+    if threading.current_thread() is not threading.main_thread():
+        pytest.skip("signals reach the main thread only")
+    ran = []
+
+    def run(args):
+        def callback(phase, info):
+            if phase == "start":
+                raise KeyboardInterrupt  # as Ctrl-C arriving inside the callback
+
+        gc.callbacks.append(callback)
+        try:
+            gc.collect()
+        finally:
+            gc.callbacks.remove(callback)
+        for _ in range(300):  # the command goes on: the interrupt must come back here
+            time.sleep(0.01)
+        ran.append("to the end")
+
+    fake = types.SimpleNamespace(add_arguments=lambda parser: None, run=run)
+    monkeypatch.setattr(cli, "load", lambda name: fake)
+    try:
+        assert cli.main(["simulate"]) == 130
+    finally:
+        import signal
+
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+    assert ran == []
+    err = capsys.readouterr().err
+    assert "Traceback" not in err and "ignored" not in err, err
+    assert err.strip().splitlines() == [
+        "flexjax simulate: interrupted (Ctrl-C); the files it wrote are complete"
+    ]
