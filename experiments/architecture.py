@@ -69,12 +69,13 @@ def imports_of(path: Path) -> set[str]:
 
 
 def graph() -> dict:
-    """``{"modules": {module: lines}, "edges": {(block, block): count}, "blocks": {...}}``."""
+    """``modules`` {name: path}, ``module_edges`` and ``edges`` (block to block) as sets of
+    (importer, imported), ``lines`` per block and the sorted ``blocks``."""
     modules = {}
     for package in PACKAGES:
         for path in sorted((ROOT / package).rglob("*.py")):
             modules[module_name(path)] = path
-    edges = defaultdict(int)
+    edges = set()
     lines = defaultdict(int)
     module_edges = set()
     for module, path in modules.items():
@@ -82,13 +83,12 @@ def graph() -> dict:
         lines[src] += len(path.read_text().splitlines())
         imported = {m for m in imports_of(path) if m in modules and m != module}
         module_edges.update((module, m) for m in imported)
-        for dst in {block_of(m) for m in imported} - {src}:
-            edges[(src, dst)] += 1
+        edges.update((src, dst) for dst in {block_of(m) for m in imported} - {src})
     blocks = sorted(lines)
     return {
         "modules": modules,
         "module_edges": module_edges,
-        "edges": dict(edges),
+        "edges": edges,
         "lines": dict(lines),
         "blocks": blocks,
     }
@@ -153,7 +153,7 @@ def draw(g: dict, path: Path) -> None:
         for i, b in enumerate(members):
             pos[b] = ((i + 1) / (len(members) + 1) + stagger, f)
     fig, ax = plt.subplots(figsize=(10, 0.85 * max(by_floor) + 1))
-    for (src, dst), _ in g["edges"].items():
+    for src, dst in g["edges"]:
         (x0, y0), (x1, y1) = pos[src], pos[dst]
         ax.annotate("", xy=(x1, y1 + 0.18), xytext=(x0, y0 - 0.18),
                     arrowprops=dict(arrowstyle="->", color="0.55", lw=0.8,

@@ -158,9 +158,11 @@ class _Interrupts:
             self._hook(unraisable)
             return
         self.swallowed = True
-        if self._timer is None or not self._timer.is_alive():  # not from here: the hook may
+        if self._timer is None or not self._timer.is_alive():
+            # sent from another thread a moment later, not from here: this hook itself may
+            # run inside a collector callback, where the next KeyboardInterrupt is lost too
             self._timer = threading.Timer(0.01, signal.raise_signal, (signal.SIGINT,))
-            self._timer.daemon = True  # itself run inside the next collector callback
+            self._timer.daemon = True
             self._timer.start()
 
     def stop(self) -> None:

@@ -31,7 +31,7 @@ def test_no_circle_between_blocks_or_modules(graph):
 def test_arrows_point_down(graph):
     """flexjax imports neither tuning nor experiments; tuning imports flexjax's public face
     only (never a private module) and not experiments."""
-    for (src, dst), _ in graph["edges"].items():
+    for src, dst in graph["edges"]:
         if src.startswith("flexjax"):
             assert dst.startswith("flexjax"), (src, dst)
         if src == "tuning":

@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 
 import flexjax as fj
+import tuning as tu
 
 from ..common import enable_x64
 
@@ -40,13 +41,10 @@ BUDGET = 1024
 
 
 def _values(objective, Z) -> np.ndarray:
-    out = objective.population(np.asarray(Z))
-    return np.asarray(out[0] if isinstance(out, tuple) else out, float)
+    return np.asarray(objective.population(np.asarray(Z))[0], float)
 
 
 def run_variant(prob, variant, seed: int) -> dict:
-    import tuning as tu
-
     _, explore, distribution, spread, starts, rounds = variant
     start = time.perf_counter()
     z0 = prob.z0
@@ -99,8 +97,6 @@ def main(argv=None) -> int:
     parser.add_argument("--json", type=Path, default=ROOT / "docs/data/multistart.json")
     args = parser.parse_args(argv)
     enable_x64()
-    import tuning as tu
-
     prob, price = tu.priced_problem(tu.problem("nominal_pd_mu"))
     tu.search(prob.objective, prob.z0, 64, tu.GuidedSearch(memory=10), progress=False)  # compile
     random = []
