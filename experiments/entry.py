@@ -30,6 +30,18 @@ def _before_the_command(signum, frame) -> None:
     os._exit(INTERRUPTED)
 
 
+def _after_the_command(signum, frame) -> None:
+    """SIGINT once the command has returned (flushing, JAX's exit handlers): its files are
+    complete; leave at once, as a KeyboardInterrupt raised inside an exit handler is
+    printed as ignored and the process would exit 0."""
+    try:
+        sys.stdout.flush()
+    except Exception:  # noqa: BLE001 - a closed pipe: nothing left to say
+        pass
+    os.write(2, b"flexjax: interrupted (Ctrl-C) while exiting; the files it wrote are complete\n")
+    os._exit(INTERRUPTED)
+
+
 def main() -> None:
     signal.signal(signal.SIGINT, _before_the_command)  # the command restores Python's own
     try:
@@ -39,4 +51,5 @@ def main() -> None:
     except KeyboardInterrupt:  # before the command started (importing, parsing)
         print("flexjax: interrupted (Ctrl-C) before the command started", file=sys.stderr)
         code = INTERRUPTED
+    signal.signal(signal.SIGINT, _after_the_command)
     _leave(code)

@@ -349,3 +349,27 @@ def test_ctrl_c_swallowed_by_a_collector_callback_still_interrupts(monkeypatch, 
     assert err.strip().splitlines() == [
         "flexjax simulate: interrupted (Ctrl-C); the files it wrote are complete"
     ]
+
+
+@pytest.mark.slow
+def test_ctrl_c_while_exiting_is_one_line_and_130(tmp_path):
+    """Ctrl-C after the command returned, while the interpreter runs its exit handlers (JAX's
+    included): 130 and one line, not an "Exception ignored in atexit callback" and exit 0."""
+    script = (
+        "import atexit, os, signal, sys, time\n"
+        "def late():\n"  # registered first, so it runs after every other exit handler
+        "    os.kill(os.getpid(), signal.SIGINT)\n"
+        "    time.sleep(2.0)\n"
+        "atexit.register(late)\n"
+        "sys.argv = ['flexjax', 'simulate', '--horizon', '0.7']\n"
+        "from experiments.entry import main\n"
+        "main()\n"
+    )
+    env = {**os.environ, "PYTHONPATH": str(ROOT), "JAX_COMPILATION_CACHE_DIR": str(tmp_path)}
+    proc = subprocess.run([sys.executable, "-c", script], cwd=tmp_path, env=env,
+                          capture_output=True, text=True, timeout=120)  # fmt: skip
+    assert proc.returncode == 130, proc.stderr
+    assert "Traceback" not in proc.stderr and "ignored" not in proc.stderr, proc.stderr
+    assert proc.stderr.strip().splitlines() == [
+        "flexjax: interrupted (Ctrl-C) while exiting; the files it wrote are complete"
+    ]
