@@ -61,6 +61,9 @@ COMMANDS: dict[str, Command] = {
     "convergence": Command(
         "experiments.convergence", "does J depend on the plant's step? both integrations"
     ),
+    "identify": Command(
+        "experiments.identify.command", "fit the plant and the wall to logged traces"
+    ),
     "bench": Command(
         "experiments.bench", "performance suite: throughput, gradient cost, memory, targets"
     ),

@@ -164,7 +164,10 @@ def hybrid_step(x, mode, V, dt, plant, env, max_events: int = 16):
             ga, gb = g(x), g(x_end)
             side = 0
             for _ in range(200):
-                c = (a * gb - b * ga) / (gb - ga) if gb != ga else 0.5 * (a + b)
+                # bisection where regula falsi would stall: g(a) == 0 exactly (a step that
+                # lands on the event) made every later c equal a, and the event moved to b
+                secant = gb != ga and ga != 0.0
+                c = (a * gb - b * ga) / (gb - ga) if secant else 0.5 * (a + b)
                 gc = g(_rk4_modes(x, V, c, (slip, wall), plant, env))
                 if gc < 0.0:
                     b, gb = c, gc
