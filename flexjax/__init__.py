@@ -47,7 +47,9 @@ from ._fractional.operators import register_operator as register_operator
 from ._fractional.oustaloup import Oustaloup as Oustaloup
 from ._fractional.oustaloup import oustaloup_response as oustaloup_response
 from ._fractional.soe import SumOfExponentials as SumOfExponentials
+from ._identify.fit import check_identify as check_identify
 from ._identify.fit import identify as identify
+from ._identify.free import IDENTIFY_FREE as IDENTIFY_FREE
 from ._identify.measurement import ENCODER_QUANTUM as ENCODER_QUANTUM
 from ._identify.measurement import TORQUE_NOISE as TORQUE_NOISE
 from ._identify.measurement import measure as measure
@@ -56,6 +58,8 @@ from ._identify.result import Estimate as Estimate
 from ._identify.result import Identification as Identification
 from ._identify.result import IdentifyInterrupted as IdentifyInterrupted
 from ._identify.result import TraceFit as TraceFit
+from ._identify.result import fit_percent as fit_percent
+from ._identify.result import simulate_trace as simulate_trace
 from ._identify.synthetic import excite as excite
 from ._identify.synthetic import multisine as multisine
 from ._identify.synthetic import synthetic_trace as synthetic_trace

@@ -30,7 +30,10 @@ def _noise(text: str) -> tuple[str, float]:
     channel, sep, value = text.partition("=")
     if not sep:
         raise argparse.ArgumentTypeError(f"{text!r}: allowed CHANNEL=SIGMA, e.g. gamma_l=0.01")
-    return channel, options.positive(value)
+    try:
+        return channel, options.positive(value)
+    except argparse.ArgumentTypeError as exc:
+        raise argparse.ArgumentTypeError(f"{text!r}: {exc}") from None
 
 
 def _range(text: str) -> tuple[str, tuple[float, float]]:
@@ -68,7 +71,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     fit = parser.add_argument_group("the fit")
     fit.add_argument("--free", nargs="+", default=None, metavar="NAME",
                      help="fitted fields of plant / environment / nominal (default: "
-                     + " ".join(fj.identify.__kwdefaults__["free"]) + ")")  # fmt: skip
+                     + " ".join(fj.IDENTIFY_FREE) + ")")  # fmt: skip
     options.add_params(parser, "; its params are the start and everything not fitted")
     fit.add_argument("--noise", nargs="+", action="extend", default=[], type=_noise,
                      metavar="CH=SIGMA", help="a channel's noise level (theta_l rad, gamma_l "
@@ -108,7 +111,7 @@ def _synthetic(args, directory: Path) -> tuple[list, list, dict]:
         fj.write_trace(path, e.trace)
         print(f"wrote {path}")
     values = {f"{g}.{f}": float(getattr(getattr(truth, g), f))
-              for g, f in (n.split(".") for n in fj.identify.__kwdefaults__["free"])}  # fmt: skip
+              for g, f in (n.split(".") for n in fj.IDENTIFY_FREE)}  # fmt: skip
     read = [fj.Experiment(e.kind, fj.read_trace(folder / f"{label}.csv"))
             for label, e in (("closed_loop", closed), ("open_loop", opened))]  # fmt: skip
     return read, [fj.Experiment("open", fj.read_trace(folder / "held_out.csv"))], values
@@ -131,6 +134,9 @@ def run(args: argparse.Namespace) -> int | None:
                   starts=args.starts, progress=sys.stderr.isatty())  # fmt: skip
     if args.free is not None:
         kwargs["free"] = args.free
+    if args.synthetic is None:  # every argument checked before any work
+        fj.check_identify(fitted, validate=checked, **{k: v for k, v in kwargs.items()
+                                                        if k != "progress"})  # fmt: skip
     seen = [name for name, _ in args.noise + args.range]
     for name in {n for n in seen if seen.count(n) > 1}:
         raise ValueError(f"{name} is given twice in --noise / --range; allowed: once each")

@@ -53,7 +53,16 @@ def one_seed(seed: int) -> dict:
         simulations=result.stats["simulations"], warnings=list(result.warnings),
         fit_percent=[t.fit_percent for t in result.traces],
         validation=result.validation[0].fit_percent,
+        validation_of_truth=_fit_of(truth, held_out),
     )  # fmt: skip
+
+
+def _fit_of(params: fj.Params, experiment: fj.Experiment) -> dict:
+    """The held-out fit of the true arm itself: the ceiling that the gauge's noise sets
+    (100 (1 - |noise| / |y - mean y|) on a channel that is all signal)."""
+    channels = fj.simulate_trace(params, experiment)
+    return {c: fj.fit_percent(getattr(experiment.trace, c), channels[c])
+            for c in ("theta_l", "gamma_l")}  # fmt: skip
 
 
 def summary(seeds: list[dict]) -> dict:
@@ -68,6 +77,11 @@ def summary(seeds: list[dict]) -> dict:
         z_score_rms=float(np.sqrt(np.mean(z**2))) if pairs else math.nan,
         validation_min={c: min(s["validation"][c] for s in seeds) for c in ("theta_l", "gamma_l")}
         if seeds else {},
+        validation_95=int(sum(min(s["validation"].values()) >= 95.0 for s in seeds)),
+        validation_below_truth_max=max(
+            (s["validation_of_truth"][c] - s["validation"][c] for s in seeds
+             if "validation_of_truth" in s for c in ("theta_l", "gamma_l")), default=math.nan,
+        ),
         wall_s_median=float(np.median([s["wall_s"] for s in seeds])) if seeds else math.nan,
     )  # fmt: skip
 

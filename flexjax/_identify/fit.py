@@ -124,7 +124,8 @@ def check_experiment(experiment: Experiment, config: Config) -> None:
     if kind == "closed":
         if abs(trace.theta_l[0]) > CLOSED_START_LIMIT:
             raise ValueError(
-                f"{trace.name}: row 0, column 'theta_l': {trace.theta_l[0]!r} rad; allowed: "
+                f"{trace.name}: first sample (t = 0), column 'theta_l': "
+                f"{float(trace.theta_l[0])!r} rad; allowed: "
                 f"|theta_l(0)| <= {CLOSED_START_LIMIT:g} rad (the closed loop starts at rest "
                 "at 0; for a log from anywhere else use --open-loop)"
             )
@@ -374,6 +375,38 @@ def _segments(log: _Log, K1: float) -> dict:
     )
 
 
+def _checked(traces, free, params, config, noise, ranges, validate, scan_points, starts):
+    """identify's arguments, checked and completed (``ValueError`` naming the first bad one)."""
+    params = preset("paper") if params is None else params
+    config = Config() if config is None else config
+    if not isinstance(params, Params):
+        raise ValueError(f"params = {params!r} must be a flexjax.Params (see flexjax.preset)")
+    check_config(config)
+    fitted = experiments_of(traces)
+    if not fitted:
+        raise ValueError("traces = []; allowed: at least one flexjax.Experiment")
+    checked = experiments_of(validate, what="validate")
+    for experiment in fitted + checked:
+        check_experiment(experiment, config)
+    free = free_parameters(free, params)
+    ranges = check_ranges(ranges, free)
+    noise = _check_noise(noise)
+    for name, value in (("scan_points", scan_points), ("starts", starts)):
+        if isinstance(value, bool) or not isinstance(value, int) or not 1 <= value <= 100_000:
+            raise ValueError(f"{name} = {value!r}; allowed: an integer in [1, 100000]")
+    return params, config, fitted, checked, free, ranges, noise
+
+
+def check_identify(
+    traces, *, free=DEFAULT_FREE, params: Params | None = None, config: Config | None = None,
+    noise: dict | None = None, ranges: dict | None = None, validate=(), scan_points: int = 256,
+    starts: int = 4,
+) -> None:  # fmt: skip
+    """``ValueError`` naming the first bad argument of :func:`identify` (the same arguments;
+    ``identify`` runs these checks first): a command calls it before any work."""
+    _checked(traces, free, params, config, noise, ranges, validate, scan_points, starts)
+
+
 def identify(
     traces,
     *,
@@ -414,23 +447,9 @@ def identify(
     Bad input raises ``ValueError`` naming it, before any work.
     """
     began = time.perf_counter()
-    params = preset("paper") if params is None else params
-    config = Config() if config is None else config
-    if not isinstance(params, Params):
-        raise ValueError(f"params = {params!r} must be a flexjax.Params (see flexjax.preset)")
-    check_config(config)
-    fitted = experiments_of(traces)
-    if not fitted:
-        raise ValueError("traces = []; allowed: at least one flexjax.Experiment")
-    checked = experiments_of(validate, what="validate")
-    for experiment in fitted + checked:
-        check_experiment(experiment, config)
-    free = free_parameters(free, params)
-    ranges = check_ranges(ranges, free)
-    noise = _check_noise(noise)
-    for name, value in (("scan_points", scan_points), ("starts", starts)):
-        if isinstance(value, bool) or not isinstance(value, int) or not 1 <= value <= 100_000:
-            raise ValueError(f"{name} = {value!r}; allowed: an integer in [1, 100000]")
+    params, config, fitted, checked, free, ranges, noise = _checked(
+        traces, free, params, config, noise, ranges, validate, scan_points, starts
+    )
     fitted_names = {p.field for p in free if p.group in ("plant", "nominal")}
     zeros = tuple(z for z in known_zeros(params) if z not in fitted_names)
     base = jax.tree.map(np.asarray, params)
@@ -457,4 +476,4 @@ def identify(
                         wall_s=time.perf_counter() - began)  # fmt: skip
 
 
-__all__ = ["FreeParameter", "identify"]
+__all__ = ["FreeParameter", "check_identify", "identify"]

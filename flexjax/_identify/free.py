@@ -34,6 +34,7 @@ GROUPS = ("plant", "environment", "nominal")
 # Where a search range is not given, these parameters are scanned over the robustness
 # ranges (tuning's robust mode): nobody knows their wall in advance.
 DEFAULT_RANGES = {"environment.k_e": (10.0, 1000.0), "environment.v_e": (0.1, 10.0)}
+IDENTIFY_FREE = DEFAULT_FREE  # the public name (flexjax.IDENTIFY_FREE)
 
 
 class FreeParameter(NamedTuple):

@@ -151,6 +151,14 @@ class Identification:
         return Batch(set_values(self.params, table), table)
 
 
+def simulate_trace(params: Params, experiment: Experiment, config: Config | None = None) -> dict:
+    """What the model ``params`` gives for an experiment's trace: its channels (theta_l,
+    gamma_l and, closed loop, u), its friction mode and t, as NumPy arrays; a closed-loop
+    trace runs the whole loop of ``config`` (default ``Config()``), an open-loop one replays
+    its u into the plant."""
+    return model_channels(params, Config() if config is None else config, experiment)
+
+
 def model_channels(params: Params, config: Config, experiment: Experiment) -> dict:
     """The model's channels of an experiment's trace (and its friction mode, t)."""
     from .._batch.plant import simulate_plant
