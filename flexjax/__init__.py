@@ -53,6 +53,7 @@ from ._identify.free import IDENTIFY_FREE as IDENTIFY_FREE
 from ._identify.measurement import ENCODER_QUANTUM as ENCODER_QUANTUM
 from ._identify.measurement import TORQUE_NOISE as TORQUE_NOISE
 from ._identify.measurement import measure as measure
+from ._identify.measurement import run_weights as run_weights
 from ._identify.models import Experiment as Experiment
 from ._identify.result import Estimate as Estimate
 from ._identify.result import Identification as Identification

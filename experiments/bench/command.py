@@ -10,7 +10,7 @@ import jax
 
 from ..common import enable_x64
 from ..options import add_horizon, check_outputs, count, positive
-from . import batch, core, widths
+from . import batch, core, identify, widths
 from .gradient import gradient_row
 from .machine import load_average, log
 from .plan import plan_from_args
@@ -21,6 +21,7 @@ from .tables import format_suite, report
 TABLES = {
     "batch": (batch, "batch throughput per surface and batch size (one configuration)"),
     "core": (core, "one simulation per surface, dtype and history, beside the NumPy loop"),
+    "identify": (identify, "identification: exact-Jacobian LM beside scipy's 2-point FD"),
     "widths": (widths, "simulation, population and gradient by width, beside the Numba peer"),
 }
 
@@ -66,7 +67,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     _add_suite_arguments(parser)
     tables = parser.add_subparsers(
         dest="bench_table",
-        metavar="{batch,core,widths}",
+        metavar="{batch,core,identify,widths}",
         help="one table alone (default: the suite)",
     )
     for name, (module, help_line) in TABLES.items():

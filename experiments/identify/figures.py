@@ -45,9 +45,12 @@ def save_fit(path: Path, experiment: fj.Experiment, model: dict, fit: fj.TraceFi
             top.plot(trace.t, y, color="0.55", lw=1.6, label="measured")
             top.plot(trace.t, y_hat, color="#0072B2", lw=0.9, label="model")
             top.set_ylabel(LABELS[channel])
-            top.set_title(f"{channel}: fit {fit.fit_percent[channel]:.1f} %, residual RMS "
-                          f"{fit.residual_rms[channel]:.3g} (noise {fit.noise[channel]:.3g})",
-                          fontsize=8, loc="left")  # fmt: skip
+            note = (
+                f"fit {fit.fit_percent[channel]:.1f} %, residual RMS "
+                f"{fit.residual_rms[channel]:.3g} (noise {fit.noise[channel]:.3g})"
+            )
+            box = dict(facecolor="white", edgecolor="none", alpha=0.8, pad=1.0)
+            top.text(0.01, 0.97, note, transform=top.transAxes, fontsize=7, va="top", bbox=box)
             bottom.plot(trace.t, y - y_hat, color="#D55E00", lw=0.6)
             bottom.axhline(0.0, color="0.3", lw=0.5)
             bottom.set_ylabel("resid.")

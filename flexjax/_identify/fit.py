@@ -63,6 +63,7 @@ from .models import (
     Experiment,
     closed_jacobian,
     diverged,
+    fitting_config,
     open_jacobian,
     segments_jacobian,
 )
@@ -100,15 +101,6 @@ def experiments_of(traces, *, what: str = "traces") -> tuple[Experiment, ...]:
             )
         out.append(Experiment(kind, trace))
     return tuple(out)
-
-
-def fitting_config(config: Config) -> Config:
-    """The Config the fit simulates: full-memory "gl" replaced by "soe", the same
-    full-memory GL sums to ~1e-10 at O(1) a step (Config's doc) -- the fit runs thousands
-    of simulations and Jacobians, ~10x cheaper so; the result reports with ``config``."""
-    if config.fractional == "gl" and config.history_length is None:
-        return config.replace(fractional="soe")
-    return config
 
 
 def check_experiment(experiment: Experiment, config: Config) -> None:
@@ -243,7 +235,9 @@ class _Fit:
 
     def record(self, name: str, cost: float, iterations: int, began: float) -> None:
         self.stages.append(dict(stage=name, cost=cost, iterations=iterations,
-                                wall_s=time.perf_counter() - began))  # fmt: skip
+                                wall_s=time.perf_counter() - began,
+                                simulations_so_far=self.simulations,
+                                values=values_of(self.free, self.z).tolist()))  # fmt: skip
 
     # -- stage 1: the plant, on the open-loop traces ----------------------------------------
     def informed(self, logs) -> np.ndarray:

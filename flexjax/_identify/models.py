@@ -125,5 +125,14 @@ def segments_jacobian(free: tuple[FreeParameter, ...], config: Config, zeros):
     return jax.jit(batched)
 
 
+def fitting_config(config: Config) -> Config:
+    """The Config the fit simulates: full-memory "gl" replaced by "soe", the same
+    full-memory GL sums to ~1e-10 at O(1) a step (Config's doc) -- the fit runs thousands
+    of simulations and Jacobians, ~10x cheaper so; the result reports with ``config``."""
+    if config.fractional == "gl" and config.history_length is None:
+        return config.replace(fractional="soe")
+    return config
+
+
 def diverged(status) -> np.ndarray:
     return np.asarray(status) == DIVERGED

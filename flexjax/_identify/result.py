@@ -15,7 +15,7 @@ from .._loop.simulate import simulate
 from .._plant.params import Params
 from .free import FreeParameter, values_of, with_values
 from .measurement import CHANNELS, noise_guess, run_weights
-from .models import Experiment
+from .models import Experiment, fitting_config
 from .synthetic import with_horizon
 
 Z95 = 1.959963984540054  # the 97.5 % quantile of the standard normal
@@ -88,7 +88,7 @@ class Identification:
 
     def model(self, experiment: Experiment) -> dict:
         """The identified model's channels of ``experiment`` (and its friction mode, t)."""
-        return model_channels(self.params, self.config, experiment)
+        return model_channels(self.params, fitting_config(self.config), experiment)
 
     def to_dict(self) -> dict:
         """identify.json: parameters, correlation, warnings, traces, validation, statistics."""
@@ -240,12 +240,12 @@ def build_result(*, fit, params: Params, config: Config, final, validate, wall_s
                                   float(ci[1])), p.start, p.unit))  # fmt: skip
     fits = []
     for log in fit.logs:
-        model = model_channels(identified, config, Experiment(log.kind, log.trace))
+        model = model_channels(identified, fitting_config(config), Experiment(log.kind, log.trace))
         noise = dict(zip(log.channels, map(float, log.sigma)))
         fits.append(trace_fit(Experiment(log.kind, log.trace), model, noise))
     checked = []
     for experiment in validate:
-        model = model_channels(identified, config, experiment)
+        model = model_channels(identified, fitting_config(config), experiment)
         guess = {c: noise_guess(c, getattr(experiment.trace, c)) for c in CHANNELS[experiment.kind]}
         checked.append(trace_fit(experiment, model, guess))
     warnings = _warnings(estimates, corr, fit.logs, fits) if final is not None else [
