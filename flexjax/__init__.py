@@ -47,6 +47,8 @@ from ._fractional.operators import register_operator as register_operator
 from ._fractional.oustaloup import Oustaloup as Oustaloup
 from ._fractional.oustaloup import oustaloup_response as oustaloup_response
 from ._fractional.soe import SumOfExponentials as SumOfExponentials
+from ._identify.arm import IdentifiedArm as IdentifiedArm
+from ._identify.arm import load_identified as load_identified
 from ._identify.fit import check_identify as check_identify
 from ._identify.fit import identify as identify
 from ._identify.free import IDENTIFY_FREE as IDENTIFY_FREE

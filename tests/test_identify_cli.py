@@ -174,3 +174,31 @@ def test_a_whole_run_writes_what_the_issue_names(tmp_path):
     sim = subprocess.run([sys.executable, "-m", "experiments", "simulate", "--params", params],
                          capture_output=True, text=True)  # fmt: skip
     assert sim.returncode == 0, sim.stderr
+    arm = fj.load_identified(out)  # what flexjax tune --identified reads
+    batch = arm.sample(4000, seed=1)
+    for name, p in record["parameters"].items():
+        draws = np.asarray(batch.values[name])
+        assert abs(np.median(draws) / p["estimate"] - 1) < 5 * p["std_error"] / p["estimate"]
+        assert np.std(np.log(draws)) == pytest.approx(p["std_error"] / p["estimate"], rel=0.1)
+
+
+@pytest.mark.parametrize(
+    "argv, needle",
+    [(["--identified", "NOWHERE"], "--mode robust"),
+     (["--mode", "robust", "--identified", "NOWHERE"], "identify.json: not found"),
+     (["--mode", "robust", "--identified", "X", "--params", "Y"], "one of them")],
+)  # fmt: skip
+def test_tune_identified_errors(tmp_path, monkeypatch, argv, needle, capsys):
+    monkeypatch.chdir(tmp_path)
+    code = cli.main(["tune", *argv, "--out-dir", str(tmp_path / "t")])
+    err = capsys.readouterr().err.strip().splitlines()
+    _one_line(code, err, needle)
+    assert not (tmp_path / "t").exists()
+
+
+def test_load_identified_refuses_a_foreign_file(tmp_path):
+    (tmp_path / "identify.json").write_text('{"covariance_z": {"names": ["plant.J"]}}')
+    fj.write_json_atomic(tmp_path / "identified.json",
+                         {"params": fj.params_to_dict(fj.preset("paper"))})  # fmt: skip
+    with pytest.raises(ValueError, match=r"identify\.json: not an identify\.json"):
+        fj.load_identified(tmp_path)

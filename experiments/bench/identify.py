@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import argparse
 import time
+from pathlib import Path
 
 import jax
 import numpy as np
@@ -37,6 +38,7 @@ from .widths import _cpu
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=count(0, 10**6), default=3, help="the study's seed")
+    parser.add_argument("--json", type=Path, metavar="PATH", help="also write the rows as JSON")
     parser.add_argument("--max-evaluations", type=count(10), default=2000,
                         help="scipy's max_nfev (simulations of each trace)")  # fmt: skip
 
@@ -96,7 +98,9 @@ def _error(values: dict, truth: fj.Params) -> float:
 def run(args: argparse.Namespace) -> int:
     from scipy.optimize import least_squares
 
-    from ..identify.truth import reference_traces, true_arm
+    from ..identify.truth import K_E, V_E, reference_traces, true_arm
+
+    WALL = {"environment.k_e": K_E, "environment.v_e": V_E}  # noqa: N806
 
     enable_x64()
     truth = true_arm(args.seed)
@@ -142,6 +146,20 @@ def run(args: argparse.Namespace) -> int:
     rows.append(scipy_row("scipy least_squares 2-point, joint (from the search)", z_search))
     rows.append(scipy_row("scipy least_squares 2-point, from the preset",
                           _z(result.free, [p.start for p in result.free])))  # fmt: skip
+    # the same wall clock as the whole fit, spent on 2-point fits from random starts (the
+    # plant 10-30 % from the preset, the wall log-uniform over its ranges), the best kept
+    rng = np.random.default_rng(args.seed)
+    best, began, tries, sims = None, time.perf_counter(), 0, 0
+    while time.perf_counter() - began < whole_s:
+        start = [p.start * (1 + rng.choice([-1, 1]) * rng.uniform(0.1, 0.3))
+                 if p.group == "plant" else
+                 float(np.exp(rng.uniform(*np.log(WALL[p.name]))))
+                 for p in result.free]  # fmt: skip
+        row = scipy_row("", _z(result.free, start))
+        tries, sims = tries + 1, sims + row["simulations"]
+        best = row if best is None or row["cost"] < best["cost"] else best
+    rows.append(best | dict(method=f"scipy 2-point, {tries} random starts, same wall clock",
+                            simulations=sims, wall_s=time.perf_counter() - began))  # fmt: skip
     lines = [f"identification bench, seed {args.seed}: 8 free parameters, 2 traces of 10 s "
              "(compile apart)",
              f"{'method':<58} {'cost':>10} {'max rel err':>12} {'iter/nfev':>9} "

@@ -53,6 +53,8 @@ class Options:
     # most 1.5x Table II's 0.23 V/s and the best J stays within 1e-3 of the run without it
     chatter_weight: float = 1e-3
     price: str = "measured"
+    params_file: str | None = None  # --params: the arm (and gains) to tune, for the preset
+    identified: str | None = None  # --identified: a flexjax identify folder (robust mode)
     progress: bool = True
 
     def __post_init__(self):
@@ -71,6 +73,12 @@ class Options:
             if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < low:
                 raise ValueError(f"{option} {value!r}; allowed: a whole number >= {low}")
         tune_surfaces.check_extras(self.surface, self.extras)
+        if self.identified is not None and self.mode != "robust":
+            raise ValueError(f"--identified {self.identified}: its scenarios are the robust "
+                             "mode's batches; allowed: with --mode robust")  # fmt: skip
+        if self.identified is not None and self.params_file is not None:
+            raise ValueError("--params and --identified both name the arm; allowed: one of "
+                             "them (--identified reads the identified params itself)")  # fmt: skip
 
     def tuning_history(self) -> int | None:
         return self.history
@@ -83,6 +91,17 @@ class Options:
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     d = Options()
+    parser.add_argument(
+        "--params", dest="params_file", default=None, metavar="FILE",
+        help="params file whose arm and gains are tuned instead of the paper preset's (e.g. "
+        "results/identify/identified.json); its config is not used: the tuning's is",
+    )  # fmt: skip
+    parser.add_argument(
+        "--identified", default=None, metavar="DIR",
+        help="with --mode robust: the folder flexjax identify wrote; the training and "
+        "held-out batches are drawn from its estimate and covariance (what the data left "
+        "uncertain) instead of the fixed ranges",
+    )  # fmt: skip
     parser.add_argument(
         "--mode", default=d.mode, choices=MODES,
         help="nominal: the paper's scenario; robust: a seeded training batch, "

@@ -50,11 +50,14 @@ from .arguments import Options, add_arguments, options_from_args
 from .report import format_table, plot_convergence, plot_transients, robustness_verdict
 from .setup import (
     METHOD_TEXT,
+    arm_of,
     configs,
+    held_out_of,
     method_of,
     objective_of,
     run_method,
     settings_record,
+    training_of,
     tuned_params,
     write_csv,
     write_params,
@@ -154,18 +157,18 @@ def run_tune(opts: Options) -> dict:
     enable_x64()
     directory = opts.directory()
     check_directory(directory)
+    base, arm = arm_of(opts)
     with fj.hold_folder(directory, what="--out-dir"):  # one run at a time in a folder
-        return _run_tune(opts, directory)
+        return _run_tune(opts, directory, base, arm)
 
 
-def _run_tune(opts: Options, directory: Path) -> dict:
-    base = fj.preset("paper")
+def _run_tune(opts: Options, directory: Path, base: fj.Params, arm) -> dict:
     exact_config, config = configs(opts.surface, opts.tuning_history(), opts.smoothing)
     space = tu.Space.create(
         tune_surfaces.TUNABLES.get(opts.surface, tu.DEFAULT_NAMES), extras=opts.extras,
         dt=config.dt, tie_L=not opts.split_L,
     )  # fmt: skip
-    objective = objective_of(opts, space, base, config)
+    objective = objective_of(opts, space, base, config, arm)
     z0 = space.from_params(base)
     price = {"sims": objective.gradient_sims, "source": "model"}
     # the price is measured on the population program the searches run: as wide as the
@@ -203,8 +206,7 @@ def _run_tune(opts: Options, directory: Path) -> dict:
             print(f"note: gradient price {price['cache_note']}", file=sys.stderr)
     settings = method_of(opts, objective)
     directory.mkdir(parents=True, exist_ok=True)
-    ranges = tu.robust_ranges(base, opts.uncertainty)
-    held = tu.held_out_batch(base, opts.n_held_out, ranges=ranges)
+    held = held_out_of(opts, base, arm)
     # Table II's reports do not depend on the search: they run (and compile the report
     # programs the tuned sets reuse) beside it, on the core the search leaves idle
     table_ii = Ahead(
@@ -259,7 +261,7 @@ def _run_tune(opts: Options, directory: Path) -> dict:
         results["held_out"][method] = held_out
         results["step_check"][method] = steps
     if opts.mode == "robust":
-        train = tu.training_batch(base, opts.n_train, seed=opts.seed, ranges=ranges)
+        train = training_of(opts, base, arm)
         results["training"] = {
             m: tu.evaluate(space, z, train.params, exact_config) for m, z in points.items()
         }
@@ -323,7 +325,11 @@ def _run_record(opts, config, exact_config, objective, *, settings) -> dict:
         "gradient_sims": objective.gradient_sims,
         "n_held_out": opts.n_held_out,
         "held_out_seed": tu.HELD_OUT_SEED,
-        "uncertainty": tu.robust_ranges(uncertainty=opts.uncertainty),
+        "uncertainty": (
+            {"identified": str(opts.identified)}
+            if opts.identified
+            else tu.robust_ranges(uncertainty=opts.uncertainty)
+        ),  # fmt: skip
         "gradient_mode": objective.mode,
         "cost_model": tu.GRADIENT_COST,
         "rmsv_cap": opts.rmsv_cap,

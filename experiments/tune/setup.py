@@ -97,14 +97,45 @@ def tuned_of(r: tu.SearchResult, method, objective: tu.Objective, name: str) -> 
                  name)  # fmt: skip
 
 
-def objective_of(opts, space: tu.Space, base: fj.Params, config: fj.Config) -> tu.Objective:
+def arm_of(opts) -> tuple[fj.Params, fj.IdentifiedArm | None]:
+    """The arm ``flexjax tune`` tunes: the preset, a --params file's or an identified one
+    (``ValueError`` naming the file, before any work)."""
+    if opts.identified is not None:
+        arm = fj.load_identified(opts.identified)
+        return arm.params, arm
+    if opts.params_file is not None:
+        return fj.load_json(opts.params_file)[0], None
+    return fj.preset("paper"), None
+
+
+def held_out_of(opts, base: fj.Params, arm: fj.IdentifiedArm | None) -> fj.Batch:
+    """The held-out batch: the fixed ranges' (seed ``tu.HELD_OUT_SEED``), or drawn from the
+    identified arm with that seed."""
+    if arm is not None:
+        return arm.sample(opts.n_held_out, seed=tu.HELD_OUT_SEED)
+    return tu.held_out_batch(base, opts.n_held_out, ranges=tu.robust_ranges(base, opts.uncertainty))
+
+
+def training_of(opts, base: fj.Params, arm: fj.IdentifiedArm | None) -> fj.Batch:
+    """The training batch of robust mode (seed ``opts.seed``): the fixed ranges', or drawn
+    from the identified arm."""
+    if arm is not None:
+        if opts.seed == tu.HELD_OUT_SEED:
+            raise ValueError(f"--seed {opts.seed} is the held-out seed; allowed: any other")
+        return arm.sample(opts.n_train, seed=opts.seed)
+    ranges = tu.robust_ranges(base, opts.uncertainty)
+    return tu.training_batch(base, opts.n_train, seed=opts.seed, ranges=ranges)
+
+
+def objective_of(opts, space: tu.Space, base: fj.Params, config: fj.Config,
+                 arm: fj.IdentifiedArm | None = None) -> tu.Objective:  # fmt: skip
     """J of ``opts.mode`` (the Options of ``flexjax tune``): the nominal scenario, or the
-    seeded training batch of ``opts.n_train`` scenarios (robust)."""
+    seeded training batch of ``opts.n_train`` scenarios (robust; drawn from ``arm``, an
+    identified arm, where given)."""
     if opts.mode == "nominal":
         params = base
     else:
-        ranges = tu.robust_ranges(base, opts.uncertainty)
-        params = tu.training_batch(base, opts.n_train, seed=opts.seed, ranges=ranges).params
+        params = training_of(opts, base, arm).params
     return tu.Objective(
         space, config, params, aggregation=opts.aggregation, rmsv_cap=opts.rmsv_cap,
         chatter_weight=opts.chatter_weight,
@@ -120,6 +151,8 @@ def settings_record(opts, method) -> dict:
         "budget": opts.budget,
         "seed": opts.seed,
         "smoothing": opts.smoothing,
+        **({"params_file": opts.params_file} if opts.params_file else {}),
+        **({"identified": str(opts.identified)} if opts.identified else {}),
     }
     if isinstance(method, tu.Settings):
         record.update(

@@ -8,11 +8,12 @@ import math
 
 import numpy as np
 
-from .._batch.scenarios import Batch, set_values
+from .._batch.scenarios import Batch
 from .._io.params_files import config_to_dict, params_to_dict
 from .._loop.config import Config
 from .._loop.simulate import simulate
 from .._plant.params import Params
+from .arm import draw
 from .free import FreeParameter, values_of, with_values
 from .measurement import CHANNELS, noise_guess, run_weights
 from .models import Experiment, fitting_config
@@ -128,27 +129,7 @@ class Identification:
         """``n`` scenarios drawn from the estimate and its covariance (Gaussian in z, so a
         positive parameter stays positive), the other parameters as identified: a batch
         for robust tuning (``flexjax tune --mode robust --identified``)."""
-        from .._base.pytree import is_integer
-
-        if not is_integer(n) or n < 1:
-            raise ValueError(f"n = {n!r} scenarios; allowed: an integer >= 1")
-        if not is_integer(seed) or seed < 0:
-            raise ValueError(f"seed = {seed!r}; allowed: an integer >= 0")
-        bad = [e.name for e in self.estimates if not e.identifiable]
-        if bad or not np.all(np.isfinite(self.covariance)):
-            raise ValueError(
-                f"{bad[0] if bad else 'the covariance'} is not identifiable (unbounded "
-                "interval): no distribution to draw from; allowed: an identification whose "
-                "every parameter is identifiable (leave the others out of free)"
-            )
-        rng = np.random.default_rng(int(seed))
-        cov = 0.5 * (self.covariance + self.covariance.T)
-        draws = rng.multivariate_normal(self.z, cov, size=int(n), method="eigh")
-        table = {}
-        for i, p in enumerate(self.free):
-            values = np.exp(draws[:, i]) if p.log else draws[:, i] * p.scale
-            table[p.name] = np.clip(values, p.low, p.high)
-        return Batch(set_values(self.params, table), table)
+        return draw(self.params, self.free, self.z, self.covariance, n, seed)
 
 
 def simulate_trace(params: Params, experiment: Experiment, config: Config | None = None) -> dict:
