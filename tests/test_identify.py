@@ -175,9 +175,11 @@ def test_recovers_a_seeded_arm_from_reference_traces():
 def test_the_wall_is_not_identifiable_from_the_free_arm():
     """An open-loop trace never reaches the wall: k_e and v_e have zero Jacobian columns and
     must be reported as not identifiable (unbounded intervals), the plant still fitted."""
-    from experiments.identify.truth import reference_traces, true_arm
+    from experiments.identify.truth import reference_traces
 
-    truth = true_arm(1)
+    preset = fj.preset("paper")  # only J and v off the preset: the model can match the truth
+    truth = preset.replace(plant=preset.plant.replace(J=1.2 * preset.plant.J,
+                                                      v=0.85 * preset.plant.v))  # fmt: skip
     _, opened, _ = reference_traces(truth, 1, horizon=3.0)
     result = fj.identify([opened], free=["plant.J", "plant.v", "environment.k_e",
                                          "environment.v_e"])  # fmt: skip
