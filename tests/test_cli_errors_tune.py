@@ -149,11 +149,14 @@ def test_tune_extras_a_surface_ignores_are_refused(work, capsys, no_simulation, 
 @pytest.mark.parametrize("text", ['{"problems": {"a": 3}}', '{"problems": {"a": {"methods": '
                                   '{"random": {"runs": [{"J": 1}]}}}}}', "[]",
                                   '{"problems": {"a": {"budget": "5", "methods": {}}}}',
-                                  '{"problems": {"a": {"chatter_weight": "x"}}}'])  # fmt: skip
+                                  '{"problems": {"a": {"chatter_weight": "x"}}}',
+                                  # a part file's number where the study file has an object
+                                  '{"problems": {"nominal_pd_mu": {"budget": 5}}}'])  # fmt: skip
 def test_tune_study_resume_of_another_structure_is_one_line(work, capsys, no_simulation, text):
     (work / "s.json").write_text(text)
     line = error_line(["tune-study", "--json", "s.json", "--resume"], capsys)
     assert "--json s.json: not a tune-study file" in line and "without --resume" in line
+    assert (work / "s.json").read_text() == text  # refused, never replaced
 
 
 def test_tune_study_resume_with_fewer_seeds_is_refused(work, capsys, no_simulation):

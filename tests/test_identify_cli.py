@@ -105,14 +105,16 @@ def test_bad_options(tmp_path, argv, needle, no_fit, capsys):
 def test_a_held_out_dir_is_refused(tmp_path, no_fit, capsys):
     path = _write(tmp_path / "log.csv")
     out = tmp_path / "o"
-    out.mkdir()
-    with subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"]) as sleeper:
+    code = ("import sys, time, flexjax as fj\nwith fj.hold_folder(sys.argv[1]):\n"
+            "    print('held', flush=True)\n    time.sleep(60)\n")  # fmt: skip
+    with subprocess.Popen([sys.executable, "-c", code, str(out)], stdout=subprocess.PIPE,
+                          text=True) as holder:  # fmt: skip
         try:
-            (out / ".flexjax.lock").write_text(f"{sleeper.pid}\n")
+            assert holder.stdout.readline().strip() == "held"
             _one_line(*_run(["--open-loop", path, "--out-dir", out], capsys), "in use", str(out))
+            assert sorted(p.name for p in out.iterdir()) == [".flexjax.lock"]
         finally:
-            sleeper.kill()
-    assert sorted(p.name for p in out.iterdir()) == [".flexjax.lock"]
+            holder.kill()
 
 
 @pytest.mark.slow

@@ -42,6 +42,8 @@ NUMBERS_NOT_COMPARED = {
 NOT_COMPARED = {
     ("04_tuning", "results = tune.run_tune(opts)"): "budget 40 instead of 1024, 4 held-out "
     "scenarios instead of 64, and a search that follows the measured wall clock",
+    ("06_identification", "results = tune.run_tune(opts)"): "three tunes at budget 120 "
+    "instead of 1024, each following the measured wall clock",
 }
 
 

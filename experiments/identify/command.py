@@ -174,7 +174,8 @@ def _write(directory, result, fitted, checked, args, truth, *, figures: bool) ->
     fits = list(zip(fitted, result.traces)) + list(zip(checked, result.validation))
     for k, (e, fit) in enumerate(fits, 1):
         label = e.kind if k <= len(fitted) else f"{e.kind}_validation"
-        print(f"wrote {save_fit(directory / f'fit_{k}_{label}.png', e, result.model(e), fit)}")
+        model = result.models[k - 1]
+        print(f"wrote {save_fit(directory / f'fit_{k}_{label}.png', e, model, fit)}")
     print(f"wrote {save_estimates(directory / 'estimates.png', result, truth)}")
 
 

@@ -96,18 +96,19 @@ def _check(args) -> list[str]:
     return names
 
 
-def _load(path: Path, resume: bool) -> dict:
-    """The study file (or a process's part file) to resume from, or an empty study."""
+def _load(path: Path, resume: bool, *, part: bool = False) -> dict:
+    """The study file (or, ``part``, a process's part file) to resume from, or an empty
+    study."""
     if not (resume and path.exists()):
         return {"problems": {}}
     try:
         data = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError, RecursionError) as exc:
         raise ValueError(
             f"--json {path}: cannot resume from it ({exc}); allowed: a study file written by "
             "flexjax tune-study, or no --resume"
         ) from None
-    problem = _malformed(data)
+    problem = _malformed(data, part=part)
     if problem:
         raise ValueError(
             f"--json {path}: not a tune-study file ({problem}); allowed: a file tune-study "
@@ -116,8 +117,9 @@ def _load(path: Path, resume: bool) -> dict:
     return data
 
 
-def _malformed(data) -> str | None:
-    """What makes ``data`` not a study file (None: nothing): the structure the resume reads."""
+def _malformed(data, *, part: bool = False) -> str | None:
+    """What makes ``data`` not a study file (None: nothing): the structure the resume reads
+    (a study file holds {"sims": ...} objects where a process's part file holds numbers)."""
     if not isinstance(data, dict) or not isinstance(data.get("problems"), dict):
         return "no 'problems' object"
     for name, entry in data["problems"].items():
@@ -126,8 +128,12 @@ def _malformed(data) -> str | None:
         # a study file holds {"sims": ...} objects, a process's part file the numbers
         for key in ("budget", "gradient_price", "price"):
             value = entry.get(key, {})
-            if not (isinstance(value, dict) or fj.is_integer(value)):
+            if part and not (isinstance(value, dict) or fj.is_integer(value)):
                 return f"problem {name!r}: {key!r} is neither an object nor a whole number"
+            if not part and not (isinstance(value, dict) and (
+                    key not in entry or fj.is_integer(value.get("sims")))):  # fmt: skip
+                return (f"problem {name!r}: {key!r} = {value!r} where a study file holds an "
+                        "object {'sims': N}")  # fmt: skip
         if not isinstance(entry.get("table_ii", {}), dict):
             return f"problem {name!r}: 'table_ii' is not an object"
         if not fj.is_real(entry.get("chatter_weight", 0.0)):
@@ -208,9 +214,9 @@ def run(args) -> int:
     data = _load(path, args.resume)
     n_proc, rank, main = jax.process_count(), jax.process_index(), fj.is_main_process()
     part = Path(fj.process_checkpoint(path)) if n_proc > 1 else None  # this process's runs
-    mine = _load(part, args.resume) if part else {"problems": {}}
+    mine = _load(part, args.resume, part=True) if part else {"problems": {}}
     # runs finished in the part files of an interrupted run (any process count) are reused
-    parts = [_load(f, True) for f in _part_files(path)] if args.resume else []
+    parts = [_load(f, True, part=True) for f in _part_files(path)] if args.resume else []
     if args.resume:
         for held in (data, mine, *parts):
             _check_seeds(held, path, args.seeds, args.methods)

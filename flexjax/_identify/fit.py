@@ -247,13 +247,14 @@ class _Fit:
         _, J = self.evaluate(self.z, logs)
         return np.abs(J).sum(0) > 0
 
-    def plant(self, opened) -> None:
+    def plant(self, opened, multiple: bool = True) -> None:
         began = time.perf_counter()
         self.stage = "plant"
         active = np.flatnonzero(self.informed(opened))
         if active.size == 0:
             return
-        self.shooting(opened, active)
+        if multiple:
+            self.shooting(opened, active)
         result = self.descend(self.z, opened, active, label="single shooting")
         self.record("plant", result.cost, result.iterations, began)
 
@@ -413,6 +414,7 @@ def identify(
     scan_points: int = 256,
     starts: int = 4,
     progress: bool = False,
+    multiple_shooting: bool = True,
 ) -> Identification:
     """Fit the free parameters of the arm to logged traces (module doc).
 
@@ -433,6 +435,8 @@ def identify(
         scan_points: runs of each parameter's fine scan (after a coarse grid of all of
             them); starts: descents from the best local minima of each.
         progress: a progress line on stderr.
+        multiple_shooting: start the plant's stage by multiple shooting (False: single
+            shooting alone, for the comparison of ``experiments.identify.shooting``).
 
     Returns:
         an :class:`Identification` (estimates, covariance, intervals, fits, warnings).
@@ -453,7 +457,7 @@ def identify(
     closed = [log for log in logs if log.kind == "closed"]
     fit = _Fit(logs, free, base, progress)
     try:
-        fit.plant(opened)
+        fit.plant(opened, multiple=bool(multiple_shooting))
         search(fit, closed, ranges, scan_points, starts)
         fit.joint(logs, "joint")
         fit.reweigh(logs)
@@ -466,7 +470,8 @@ def identify(
         raise IdentifyInterrupted(partial) from None
     if progress:
         sys.stderr.write("\n")
-    return build_result(fit=fit, params=params, config=config, final=final, validate=checked,
+    validation = [_Log(e, free, fitting_config(config), zeros, {}) for e in checked]
+    return build_result(fit=fit, params=params, config=config, final=final, validate=validation,
                         wall_s=time.perf_counter() - began)  # fmt: skip
 
 

@@ -80,6 +80,8 @@ class Identification:
     cost: float
     stats: dict  # iterations, simulations, jacobians, wall_s, stages
     interrupted: bool = False
+    models: tuple = ()  # the model's channels, friction mode and t of each trace, then each
+    # validation trace, at the estimate (what the figures draw)
 
     def estimate(self, name: str) -> Estimate:
         for e in self.estimates:
@@ -219,16 +221,19 @@ def build_result(*, fit, params: Params, config: Config, final, validate, wall_s
             se = s * p.scale
         estimates.append(Estimate(p.name, float(values[i]), float(se), (float(ci[0]),
                                   float(ci[1])), p.start, p.unit))  # fmt: skip
-    fits = []
-    for log in fit.logs:
-        model = model_channels(identified, fitting_config(config), Experiment(log.kind, log.trace))
-        noise = dict(zip(log.channels, map(float, log.sigma)))
-        fits.append(trace_fit(Experiment(log.kind, log.trace), model, noise))
-    checked = []
-    for experiment in validate:
-        model = model_channels(identified, fitting_config(config), experiment)
-        guess = {c: noise_guess(c, getattr(experiment.trace, c)) for c in CHANNELS[experiment.kind]}
-        checked.append(trace_fit(experiment, model, guess))
+    fits, checked, models = [], [], []
+    for log in list(fit.logs) + list(validate):  # the fit's own programs, compiled already
+        out, _, friction, _ = log.run(z, fit.base)
+        model = dict(zip(log.channels, out)) | {"friction": friction, "t": log.trace.t}
+        models.append(model)
+        experiment = Experiment(log.kind, log.trace)
+        if log in fit.logs:
+            fits.append(
+                trace_fit(experiment, model, dict(zip(log.channels, map(float, log.sigma))))
+            )
+        else:
+            guess = {c: noise_guess(c, getattr(log.trace, c)) for c in log.channels}
+            checked.append(trace_fit(experiment, model, guess))
     warnings = _warnings(estimates, corr, fit.logs, fits) if final is not None else [
         "interrupted: the estimate is the best point so far, without intervals"]  # fmt: skip
     if final is not None and final.reason == "iterations":
@@ -240,7 +245,7 @@ def build_result(*, fit, params: Params, config: Config, final, validate, wall_s
     cost = float(final.cost) if final is not None else math.nan
     return Identification(identified, config, free, np.asarray(z, float), cov, tuple(estimates),
                           corr, tuple(fits), tuple(checked), tuple(warnings), cost, stats,
-                          interrupted=final is None)  # fmt: skip
+                          interrupted=final is None, models=tuple(models))  # fmt: skip
 
 
 def _warnings(estimates, corr, logs, fits) -> list[str]:

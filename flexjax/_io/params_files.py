@@ -146,6 +146,11 @@ def load_json(path: str) -> tuple[Params, Config]:
             data = json.load(f)
     except json.JSONDecodeError as exc:
         raise ValueError(f"{path}: not valid JSON ({exc})") from exc
+    except RecursionError:
+        raise ValueError(
+            f"{path}: nested too deeply to read; allowed: a params file ({{'params': ..., "
+            "'config': ...}, a few levels deep)"
+        ) from None
     except UnicodeDecodeError as exc:
         raise ValueError(f"{path}: not UTF-8 text ({exc}); allowed: a JSON file") from exc
     except OSError as exc:
@@ -160,3 +165,6 @@ def load_json(path: str) -> tuple[Params, Config]:
         return params_from_dict(data.get("params", {})), config_from_dict(data.get("config", {}))
     except ValueError as exc:
         raise ValueError(f"{path}: {exc}") from exc
+    except RecursionError:
+        raise ValueError(f"{path}: a value nested too deeply; allowed: numbers and lists "
+                         "of numbers") from None  # fmt: skip

@@ -11,6 +11,7 @@ counts the main buffers only, so a refused run would not have fitted.
 
 from __future__ import annotations
 
+import math
 import os
 
 import jax
@@ -50,11 +51,12 @@ def available_bytes(device=None) -> tuple[int | None, str]:
     override = os.environ.get(OVERRIDE, "").strip()
     if override:
         try:
-            value = int(float(override))
+            number = float(override)
         except ValueError:
-            value = -1
-        if value < 0:
-            raise ValueError(f"{OVERRIDE} = {override!r}; allowed: a number of bytes >= 0")
+            number = math.nan
+        if not (math.isfinite(number) and number >= 0):  # nan, inf, 1e999, -1, abc
+            raise ValueError(f"{OVERRIDE} = {override!r}; allowed: a finite number of bytes >= 0")
+        value = int(number)
         return value, OVERRIDE
     stats = None
     if device is not None and device.platform != "cpu":
