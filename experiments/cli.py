@@ -185,3 +185,17 @@ def error_line(exc: ValueError | OSError) -> str:
     else:
         text = str(exc) or type(exc).__name__
     return " ".join(text.split())
+
+
+def run_script(main_function, prog: str) -> int:
+    """Run a ``python -m experiments...`` script's ``main()`` as the commands run: a
+    ``ValueError`` or ``OSError`` is one line on stderr and exit 2, Ctrl-C exit 130."""
+    try:
+        code = main_function()
+    except (ValueError, OSError) as exc:
+        print(f"{prog}: error: {error_line(exc)}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"{prog}: interrupted (Ctrl-C); the files it wrote are complete", file=sys.stderr)
+        return 130
+    return 0 if code is None else int(code)

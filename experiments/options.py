@@ -55,6 +55,24 @@ def nonnegative(text: str) -> float:
     return _finite(text, lambda value: value >= 0, ">= 0")
 
 
+# One rule for work that no run can finish: at most this many simulations in one command
+# (about 6 days at ~5 ms a 10 s simulation on 2 cores; each option's refusal says its share).
+MAX_SIMULATIONS = 10**8
+SIMULATION_S = 5e-3
+
+
+def check_work(option: str, value, simulations: float) -> None:
+    """``ValueError`` naming ``option`` and ``value`` when the work it asks for exceeds
+    :data:`MAX_SIMULATIONS` simulations."""
+    if not simulations <= MAX_SIMULATIONS:
+        days = simulations * SIMULATION_S / 86400
+        raise ValueError(
+            f"{option} {value}: about {simulations:.3g} simulations (~{days:.3g} days at "
+            f"~{SIMULATION_S * 1e3:g} ms each); allowed: work of at most {MAX_SIMULATIONS:.0e} "
+            "simulations a command"
+        )
+
+
 def check_outputs(files: Mapping[str, str | os.PathLike | None]) -> None:
     """``ValueError`` naming the option and the path of the first output file (option ->
     path; None: not asked for) that cannot be written (:func:`flexjax.check_output_file`)."""

@@ -88,6 +88,7 @@ from ._io.traces import Trace as Trace
 from ._io.traces import read_trace as read_trace
 from ._io.traces import write_trace as write_trace
 from ._loop.config import Config as Config
+from ._loop.memory import check_memory as check_memory
 from ._loop.metrics import DIVERGED as DIVERGED
 from ._loop.metrics import OK as OK
 from ._loop.metrics import SATURATED as SATURATED

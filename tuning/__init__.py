@@ -47,6 +47,7 @@ from ._evaluate import step_check as step_check
 from ._gradient_cma import GradientCMAES as GradientCMAES
 from ._guided import GuidedSearch as GuidedSearch
 from ._objective import AGGREGATIONS as AGGREGATIONS
+from ._objective import MAX_CHATTER_WEIGHT as MAX_CHATTER_WEIGHT
 from ._objective import SMOOTHING as SMOOTHING
 from ._objective import Objective as Objective
 from ._objective import aggregate as aggregate

@@ -100,6 +100,9 @@ def aggregate(costs, kind: str = "mean", tau: float = 0.05, alpha: float = 0.25)
     raise ValueError(f"aggregation {kind!r}; allowed: {list(AGGREGATIONS)}")
 
 
+MAX_CHATTER_WEIGHT = 1e3  # s: Table II chatters 0.23 V/s; J is ~1.5
+
+
 @dataclasses.dataclass(frozen=True, eq=False)
 class Objective:
     """J(z) for a space, a config and one scenario or a batch of scenarios.
@@ -137,20 +140,42 @@ class Objective:
     gradient_price: int | None = None
 
     def __post_init__(self):
+        if not isinstance(self.space, Space):
+            raise TypeError(f"Objective.space = {self.space!r}; allowed: a tuning.Space "
+                            "(tuning.Space.create())")  # fmt: skip
+        if not isinstance(self.config, fj.Config):
+            raise TypeError(f"Objective.config = {self.config!r}; allowed: a flexjax.Config")
+        if isinstance(self.params, fj.Batch):
+            raise TypeError("Objective.params is a flexjax.Batch; allowed: its .params (the "
+                            "batched flexjax.Params), or one scenario's Params")  # fmt: skip
+        if not isinstance(self.params, fj.Params):
+            raise TypeError(f"Objective.params = {self.params!r}; allowed: a flexjax.Params")
         if self.aggregation not in AGGREGATIONS:
             raise ValueError(f"aggregation {self.aggregation!r}; allowed: {list(AGGREGATIONS)}")
         if self.mode not in MODES:
             raise ValueError(f"mode {self.mode!r}; allowed: {list(MODES)}")
         for name in ("weight", "tau", "penalty", "cap_weight", "chatter_weight", "alpha"):
             value = getattr(self, name)
-            if not fj.is_real(value) or not math.isfinite(value):
+            try:
+                finite = fj.is_real(value) and math.isfinite(value)
+            except OverflowError:  # an int beyond float's range
+                finite = False
+            if not finite:
+                shown = repr(value) if len(repr(value)) <= 40 else f"{repr(value)[:12]}... " \
+                    f"({len(repr(value))} digits)"  # fmt: skip
                 raise ValueError(
-                    f"Objective.{name} = {value!r}; allowed: a finite real number"
+                    f"Objective.{name} = {shown}; allowed: a finite real number"
                     + (" in (0, 1]" if name == "alpha" else " > 0" if name == "tau" else " >= 0")
                 )
             if value < 0 or (name == "tau" and value == 0):
                 allowed = "> 0" if name == "tau" else ">= 0"
                 raise ValueError(f"Objective.{name} = {value!r}; allowed: a finite value {allowed}")
+        if self.chatter_weight > MAX_CHATTER_WEIGHT:
+            raise ValueError(
+                f"Objective.chatter_weight = {self.chatter_weight!r} s; allowed: a value in "
+                f"[0, {MAX_CHATTER_WEIGHT:g}] (above it the chattering outweighs J = RMSE + "
+                "RMSV a thousandfold and more: the search would only quiet u)"
+            )
         if not 0 < self.alpha <= 1:
             raise ValueError(f"Objective.alpha = {self.alpha!r}; allowed: 0 < alpha <= 1")
         price = self.gradient_price

@@ -60,6 +60,8 @@ _BOXES = {
     "v_e_star": ("impedance", ("v_e_star",), 0.01, 100.0, "log"),
 }
 KNOWN_NAMES = tuple(_BOXES)
+# z of a box's ends: value(+-40) is the end itself (sigmoid(-40) ~ 4e-18, then the clip)
+Z_END = 40.0
 
 
 @dataclasses.dataclass(frozen=True)
@@ -85,17 +87,24 @@ class Bound:
         return jnp.clip(x, self.low, self.high)
 
     def coordinate(self, value: float) -> float:
-        """The ``z`` of a value strictly inside the box (the inverse of :meth:`value`)."""
+        """The ``z`` of a value in the closed box (the inverse of :meth:`value`; an end of the
+        box, which :meth:`value` reaches by its clip, gives z = -+``Z_END``)."""
         v = float(value)
-        if not self.low < v < self.high:
+        if not self.low <= v <= self.high:
             raise ValueError(
                 f"{self.name} = {v!r} is outside its tuning box; allowed: a value in "
-                f"({self.low:g}, {self.high:g})"
+                f"[{self.low:g}, {self.high:g}]"
             )
+        if v == self.low:
+            return -Z_END
+        if v == self.high:
+            return Z_END
         if self.scale == "log":
             s = (math.log(v) - math.log(self.low)) / (math.log(self.high) - math.log(self.low))
         else:
             s = (v - self.low) / (self.high - self.low)
+        if not 0.0 < s < 1.0:  # a value within rounding of an end
+            return Z_END if s >= 1.0 else -Z_END
         return math.log(s) - math.log1p(-s)
 
 

@@ -219,6 +219,11 @@ def run(args: argparse.Namespace) -> int:
     enable_x64()
     # compile times are XLA's, not a load from the persistent cache
     jax.config.update("jax_enable_compilation_cache", False)
+    config = fj.Config(surface="pd_mu", fractional="soe")
+    for width in args.widths:  # a width that would not fit is refused before any run
+        tangents = 7 if width in GRADIENT_WIDTHS else 1  # d = 6 forward-mode tangents
+        fj.check_memory(config, width * tangents, what=f"--widths {width}", batched_gains=True,
+                        hints=("a smaller width",))  # fmt: skip
     result = run_widths(args.widths, args.repeats)
     report(format_widths(result), result, args.json)
     return 0

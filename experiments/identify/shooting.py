@@ -70,4 +70,6 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    from experiments.cli import run_script
+
+    sys.exit(run_script(main, "python -m experiments.identify.shooting"))

@@ -64,8 +64,9 @@ class Options:
             raise ValueError(f"--method {self.method!r}; allowed: {list(METHODS)}")
         if self.price not in options.PRICES:
             raise ValueError(f"--price {self.price!r}; allowed: {list(options.PRICES)}")
-        if not (np.isfinite(self.chatter_weight) and self.chatter_weight >= 0):
-            raise ValueError(f"--chatter-weight {self.chatter_weight!r}; allowed: a number >= 0")
+        if not (np.isfinite(self.chatter_weight) and 0 <= self.chatter_weight <= MAX_WEIGHT):
+            raise ValueError(f"--chatter-weight {self.chatter_weight!r}; allowed: a number in "
+                             f"[0, {MAX_WEIGHT:g}] s")  # fmt: skip
         for name, (option, low) in COUNTS.items():
             value = getattr(self, name)
             if value is None and name == "iters":
@@ -73,6 +74,7 @@ class Options:
             if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < low:
                 raise ValueError(f"{option} {value!r}; allowed: a whole number >= {low}")
         tune_surfaces.check_extras(self.surface, self.extras)
+        options.check_work("--budget", self.budget, 3.0 * self.budget)  # three methods
         if self.identified is not None and self.mode != "robust":
             raise ValueError(f"--identified {self.identified}: its scenarios are the robust "
                              "mode's batches; allowed: with --mode robust")  # fmt: skip
@@ -215,6 +217,7 @@ def _add_count(parser, name: str, text: str) -> None:
 
 
 # Options fields whose command-line option has another name ("progress" is not --quiet).
+MAX_WEIGHT = tu.MAX_CHATTER_WEIGHT
 _OPTION_NAMES = {"learning_rate": "lr", "aggregation": "aggregate"}
 
 

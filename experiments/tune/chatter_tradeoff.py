@@ -11,12 +11,13 @@ docs/data/chatter_tradeoff.json) and ``--figure`` (default docs/figures/chatter_
 
 from __future__ import annotations
 
-import argparse
 import tempfile
 from pathlib import Path
 
 import flexjax as fj
 
+from .. import options
+from ..cli import Parser, run_script
 from ..style import STYLE, save_figure
 from .command import Options, run_tune
 
@@ -70,12 +71,15 @@ def plot(data: dict, out: Path) -> Path:
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--weights", type=float, nargs="+", default=list(WEIGHTS))
-    parser.add_argument("--budget", type=int, default=Options.budget)
+    parser = Parser(prog="python -m " + __spec__.name, description=__doc__.splitlines()[0])
+    parser.add_argument("--weights", type=options.nonnegative, nargs="+", default=list(WEIGHTS))
+    parser.add_argument("--budget", type=options.count(16), default=Options.budget)
     parser.add_argument("--json", type=Path, default=ROOT / "docs/data/chatter_tradeoff.json")
     parser.add_argument("--figure", type=Path, default=ROOT / "docs/figures/chatter_tradeoff.png")
     args = parser.parse_args(argv)
+    options.check_outputs({"--json": args.json, "--figure": args.figure})  # before any run
+    for w in args.weights:
+        Options(chatter_weight=w, budget=args.budget)  # every run's options checked first
     data = run_weights(args.weights, args.budget)
     fj.write_json_atomic(args.json, data)
     print(f"wrote {args.json}, {plot(data, args.figure)}")
@@ -83,4 +87,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    raise SystemExit(run_script(main, "python -m " + __spec__.name))

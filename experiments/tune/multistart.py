@@ -15,7 +15,6 @@ Also the pocket's width: J along each coordinate of the best point found, z move
 
 from __future__ import annotations
 
-import argparse
 import time
 from pathlib import Path
 
@@ -24,6 +23,8 @@ import numpy as np
 import flexjax as fj
 import tuning as tu
 
+from .. import options
+from ..cli import Parser, run_script
 from ..common import enable_x64
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -93,9 +94,10 @@ def pocket_width(prob, gains: dict) -> dict:
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = Parser(prog="python -m " + __spec__.name, description=__doc__.splitlines()[0])
     parser.add_argument("--json", type=Path, default=ROOT / "docs/data/multistart.json")
     args = parser.parse_args(argv)
+    options.check_outputs({"--json": args.json})  # before the run, not after it
     enable_x64()
     prob, price = tu.priced_problem(tu.problem("nominal_pd_mu"))
     tu.search(prob.objective, prob.z0, 64, tu.GuidedSearch(memory=10), progress=False)  # compile
@@ -130,4 +132,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    raise SystemExit(run_script(main, "python -m " + __spec__.name))

@@ -92,6 +92,11 @@ def _check(args) -> list[str]:
         raise ValueError(f"--budget-scale {args.budget_scale!r}; allowed: a number > 0")
     if args.reference_factor < 0:
         raise ValueError(f"--reference-factor {args.reference_factor}; allowed: >= 0")
+    budgets = sum(tu.problem(name).budget for name in names)
+    scaled = budgets * args.budget_scale * len(args.methods)
+    options.check_work("--budget-scale", args.budget_scale, scaled * args.seeds)
+    options.check_work("--reference-factor", args.reference_factor,
+                       scaled * args.reference_factor)  # fmt: skip
     fj.check_output_file(args.json, what="--json")
     return names
 

@@ -375,7 +375,21 @@ class BatchProgram:
     def place(self, params: Params, start: int = 0) -> Params:
         """Scenarios ``start, ..., start + chunk_size - 1`` of ``params`` on the devices
         (indices past the end repeat the last scenario)."""
-        _, _, size = batch_axes(params)
+        if isinstance(params, Batch):
+            params = params.params
+        if not isinstance(params, Params):
+            raise TypeError(f"BatchProgram.place: params = {type(params).__name__}; allowed: "
+                            "a flexjax.Batch or its batched flexjax.Params")  # fmt: skip
+        _, axes_key, size = batch_axes(params)
+        if tuple(axes_key) != tuple(self.axes_key):
+            raise ValueError(
+                "BatchProgram.place: these params are batched over other leaves than the "
+                "batch the program was compiled for; allowed: a batch over the same fields "
+                "(compile another program for this one)"
+            )
+        if not (is_integer(start) and 0 <= start < size):
+            raise ValueError(f"BatchProgram.place: start = {start!r}; allowed: an integer in "
+                             f"[0, {size}) (the batch's scenarios)")  # fmt: skip
         index = np.minimum(np.arange(start, start + self.chunk_size), size - 1)
         return _shard(_take(params, self.axes_key, index), self.axes_key, self.devices)
 

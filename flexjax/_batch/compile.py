@@ -12,6 +12,7 @@ from __future__ import annotations
 import contextlib
 import functools
 import os
+import sys
 from pathlib import Path
 
 import jax
@@ -79,6 +80,12 @@ def use_compilation_cache(directory: str | os.PathLike | None = None) -> Path | 
     if not compilation_cache_wanted():
         return None
     folder = Path(directory) if directory is not None else cache_root() / "xla"
+    try:
+        str(folder).encode("utf-8")  # XLA takes the path as UTF-8 text
+    except UnicodeEncodeError:
+        print(f"note: the compilation cache folder {str(folder)!r} is not UTF-8 text: "
+              "compiling without the cache", file=sys.stderr)  # fmt: skip
+        return None
     try:
         folder.mkdir(parents=True, exist_ok=True)
     except OSError:  # an unwritable home: compile as before

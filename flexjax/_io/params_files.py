@@ -67,6 +67,9 @@ def params_from_dict(data: dict, base: Params | None = None) -> Params:
     Unknown groups or fields and non-numeric values raise ``ValueError`` naming them.
     """
     base = preset("paper") if base is None else base
+    if not isinstance(base, Params):
+        raise TypeError(f"params_from_dict: base = {base!r}; allowed: a flexjax.Params (e.g. "
+                        "flexjax.preset('paper')) or None")  # fmt: skip
     if not isinstance(data, dict):
         raise ValueError(f"params must be a JSON object (dict), got {type(data).__name__}")
     unknown = set(data) - set(_GROUPS)

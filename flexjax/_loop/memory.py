@@ -133,6 +133,7 @@ def check_fits(
     host_bytes: int = 0,
     hints: tuple = (),
     knots: int = 1,
+    state_bytes: int = 0,
 ) -> None:
     """Raise ``ValueError`` if ``what`` (a run of ``scenarios`` scenarios split over
     ``devices``, plus ``host_bytes`` of results gathered on the host) will not fit.
@@ -148,6 +149,8 @@ def check_fits(
     parts = dict(shared)
     for name, value in per_scenario.items():
         parts[name] = parts.get(name, 0) + value * on_device
+    if state_bytes:  # a caller's own estimate of each scenario's parameters and state
+        parts["parameters and state"] = state_bytes * on_device
     device_bytes = sum(parts.values())
     available, source = available_bytes(devices[0])
     own_memory = source.startswith("free memory of")
@@ -175,3 +178,18 @@ def _refuse(what, config, needed, available, source, parts, hints) -> None:
         f"{_size(available)} ({available} bytes) are available ({source}): {breakdown}; "
         f"to reduce it: {', '.join(_hints(config, parts, hints))}"
     )
+
+
+# A batched scenario's parameters, carry and metrics, float64, at least (measured: a
+# batch of 1e8 PD^mu scenarios asked XLA for 1,454 bytes each in one buffer)
+SCENARIO_BYTES = 2048
+
+
+def check_memory(config: Config, scenarios: int, *, what: str = "the run",
+                 batched_gains: bool = False, hints: tuple = ()) -> None:  # fmt: skip
+    """``ValueError`` naming ``what``, the bytes needed and available, unless ``scenarios``
+    10 s runs of ``config`` without series (gains batched: ``batched_gains``) fit in this
+    machine's memory: for a caller that builds its own batched programs (benchmarks)."""
+    check_fits(what, config, series_values=0, scenarios=int(scenarios),
+               batched_orders=batched_gains, state_bytes=SCENARIO_BYTES,
+               hints=tuple(hints))  # fmt: skip

@@ -31,6 +31,7 @@ def _concrete_zero(value) -> bool:
 def known_zeros(params: Params) -> tuple[str, ...]:
     """The names of :data:`TERMS` that are concretely zero in ``params.plant`` and
     ``params.nominal`` (a static key of the compiled loop)."""
+    _check_params(params, "known_zeros")
     return tuple(
         name
         for name in TERMS
@@ -47,6 +48,10 @@ def pin_zeros(params: Params, zeros: tuple[str, ...]) -> Params:
     For a caller that knows them zero, e.g. from :func:`known_zeros` of the concrete
     parameters before the trace (``tuning.Objective`` does this: g and alpha are never
     tuned). A name outside :data:`TERMS` raises ``ValueError``."""
+    _check_params(params, "pin_zeros")
+    if isinstance(zeros, str) or not hasattr(zeros, "__iter__"):
+        raise TypeError(f"pin_zeros: zeros = {zeros!r}; allowed: a tuple of names from "
+                        f"{list(TERMS)}")  # fmt: skip
     unknown = [name for name in zeros if name not in TERMS]
     if unknown:
         raise ValueError(f"zeros = {zeros!r}; allowed: names from {list(TERMS)}")
@@ -56,3 +61,11 @@ def pin_zeros(params: Params, zeros: tuple[str, ...]) -> Params:
     return params.replace(
         plant=params.plant.replace(**fields), nominal=params.nominal.replace(**fields)
     )
+
+
+def _check_params(params, what: str) -> None:
+    if not isinstance(params, Params):
+        hint = " (a flexjax.Batch: pass its .params)" if hasattr(params, "values") and hasattr(
+            params, "params") else ""  # fmt: skip
+        raise TypeError(f"{what}: params = {type(params).__name__}{hint}; allowed: a "
+                        "flexjax.Params")  # fmt: skip
