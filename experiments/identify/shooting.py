@@ -5,7 +5,7 @@ fitted from the preset on that trace alone: by single shooting only, and by mult
 shooting first (what ``fj.identify`` does). Converged: every estimate within 2 % of the
 truth (xi 10 %).
 
-    python -m experiments.identify.shooting --seeds 12 --json docs/data/identification_shooting.json
+    python -m experiments.identify.shooting --seeds 8 --json docs/data/identification_shooting.json
 """
 
 from __future__ import annotations
@@ -21,7 +21,7 @@ from experiments import common, options
 
 from .truth import PLANT_FIELDS, reference_traces
 
-DISTANCES = (0.1, 0.2, 0.3, 0.4, 0.5)
+DISTANCES = (0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8)
 FREE = tuple(f"plant.{f}" for f in PLANT_FIELDS)
 
 
@@ -43,7 +43,7 @@ def converged(result: fj.Identification, truth: fj.Params) -> bool:
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="python -m experiments.identify.shooting")
-    parser.add_argument("--seeds", type=options.count(1, 1000), default=12)
+    parser.add_argument("--seeds", type=options.count(1, 1000), default=8)
     parser.add_argument("--json", type=Path, default=Path("results/identify/shooting.json"))
     args = parser.parse_args(argv)
     options.check_outputs({"--json": args.json})

@@ -13,10 +13,11 @@ the exact forward-mode Jacobian (``lm.py``):
    deflection and the tip rate free, all started from the data), no continuity imposed --
    then by single shooting from the result. Replayed open loop from rest, a free
    arm with wrong parameters drifts, and its lightly damped link rings out of phase within
-   a few periods, so single shooting from 10-30 % away converges to a wrong minimum in some
-   seeds; 0.5 s segments keep each residual within about a period of the tip, where the cost
-   is nearly quadratic. The segment states are unknowns of this stage only: the final fit
-   and its intervals are the single-shooting output error.
+   a few periods, so single shooting from far away converges to a wrong minimum (from 40-80 %
+   away in 1-4 of 8 seeds, where multiple shooting first converges in 8 of 8 to 70 %:
+   docs/identification.md); 0.5 s segments keep each residual within about a period of the
+   tip, where the cost is nearly quadratic. The segment states are unknowns of this stage
+   only: the final fit and its intervals are the single-shooting output error.
 2. *search*: each parameter with a search range (by default the wall's k_e and v_e over the
    robustness ranges) is scanned over it on the closed-loop traces (``scan_points`` runs
    in batched calls), the others held; LM descends from the ``starts`` best local minima of
@@ -61,6 +62,7 @@ from .measurement import CHANNELS, COMMAND_FLOOR, noise_guess, run_weights
 from .models import (
     SEGMENT,
     Experiment,
+    Warm,
     closed_jacobian,
     diverged,
     fitting_config,
@@ -68,7 +70,7 @@ from .models import (
     segments_jacobian,
 )
 from .result import Identification, IdentifyInterrupted, build_result
-from .search import search
+from .search import SCAN_WIDTH, search
 from .synthetic import with_horizon
 
 # The segments' weak prior on z (a factor e for a log parameter): what 0.5 s segments hardly
@@ -456,13 +458,18 @@ def identify(
     opened = [log for log in logs if log.kind == "open"]
     closed = [log for log in logs if log.kind == "closed"]
     fit = _Fit(logs, free, base, progress)
+    warm = Warm(closed, fit.z, base, SCAN_WIDTH) if closed and opened else None
     try:
         fit.plant(opened, multiple=bool(multiple_shooting))
+        if warm is not None:
+            warm.wait()
         search(fit, closed, ranges, scan_points, starts)
         fit.joint(logs, "joint")
         fit.reweigh(logs)
         final = fit.joint(logs, "noise", iterations=15)
     except KeyboardInterrupt:
+        if warm is not None:
+            warm.wait()
         if progress:
             sys.stderr.write("\n")
         partial = build_result(fit=fit, params=params, config=config, final=None,

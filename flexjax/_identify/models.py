@@ -15,6 +15,7 @@ The parameters not fitted enter as arguments, so one compile serves every start 
 from __future__ import annotations
 
 import functools
+import threading
 from typing import NamedTuple
 
 import jax
@@ -132,6 +133,31 @@ def fitting_config(config: Config) -> Config:
     if config.fractional == "gl" and config.history_length is None:
         return config.replace(fractional="soe")
     return config
+
+
+class Warm:
+    """The closed-loop programs of ``logs`` compiled in a thread, by one call each with
+    example arguments (jit keeps what it compiled), while the fit's first stage runs on the
+    open-loop traces: on 2 cores the two compile side by side. ``wait()`` before using them.
+    Not a daemon: JAX still compiling in a daemon thread at shutdown can crash the process."""
+
+    def __init__(self, logs, z, base, width: int):
+        self._error: list = []
+
+        def target():
+            try:
+                for log in logs:
+                    closed_jacobian(log.free, log.config, log.zeros)(z, base)
+                    Z = np.repeat(np.asarray(z)[None], width, 0)
+                    closed_batch(log.free, log.config, log.zeros)(Z, base)
+            except BaseException as exc:  # noqa: BLE001 - the fit's own call raises it again
+                self._error.append(exc)
+
+        self._thread = threading.Thread(target=target, daemon=False)
+        self._thread.start()
+
+    def wait(self) -> None:
+        self._thread.join()
 
 
 def diverged(status) -> np.ndarray:
