@@ -48,6 +48,7 @@ def test_batch_equals_one_by_one(closed):
                                    rtol=0, atol=1e-13)  # fmt: skip
 
 
+@pytest.mark.slow  # a forward-mode program of its own (5 s)
 def test_forward_derivative_matches_central_differences(closed):
     """d theta_l(t) / d J and d Gamma_l / d k_e at a sample in contact, away from events."""
     params, config, s = closed

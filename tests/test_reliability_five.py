@@ -25,6 +25,7 @@ SHORT = fj.Config(fractional="soe", horizon=0.1, t_c=0.05, t_p=0.08, t_steady=0.
 
 # Item 1: the price cache that cannot be written, on the path flexjax tune runs
 # (tu.priced at the searches' width, the real measurement), in each of its three kinds.
+@pytest.mark.slow  # compiles the searches' 48-wide population and the gradient (13 s)
 @pytest.mark.parametrize("kind", ["cache folder is a file", "prices file is a folder",
                                   "cache folder is not writable"])  # fmt: skip
 def test_an_unusable_price_cache_measures_and_says_so(tmp_path, monkeypatch, kind):
