@@ -63,6 +63,7 @@ from .models import (
     SEGMENT,
     Experiment,
     Warm,
+    closed_batch,
     closed_jacobian,
     diverged,
     fitting_config,
@@ -248,6 +249,20 @@ class _Fit:
             return np.zeros(self.n, bool)
         _, J = self.evaluate(self.z, logs)
         return np.abs(J).sum(0) > 0
+
+    def warm(self, closed) -> Warm:
+        """The closed loop's Jacobian and batch programs compiled in a thread (job
+        "closed") while the first stage runs on the open-loop traces and compiles theirs:
+        two compiles side by side on 2 cores (three were slower: 38 s against 28 s cold)."""
+        jobs = {}
+        if closed:
+            Z = np.repeat(self.z[None], SCAN_WIDTH, 0)
+            jobs["closed"] = [
+                call for log in closed for call in (
+                    (closed_jacobian(log.free, log.config, log.zeros), (self.z, self.base)),
+                    (closed_batch(log.free, log.config, log.zeros), (Z, self.base)))
+            ]  # fmt: skip
+        return Warm(jobs)
 
     def plant(self, opened, multiple: bool = True) -> None:
         began = time.perf_counter()
@@ -458,18 +473,16 @@ def identify(
     opened = [log for log in logs if log.kind == "open"]
     closed = [log for log in logs if log.kind == "closed"]
     fit = _Fit(logs, free, base, progress)
-    warm = Warm(closed, fit.z, base, SCAN_WIDTH) if closed and opened else None
+    warm = fit.warm(closed if opened else [])
     try:
         fit.plant(opened, multiple=bool(multiple_shooting))
-        if warm is not None:
-            warm.wait()
+        warm.wait("closed")
         search(fit, closed, ranges, scan_points, starts)
         fit.joint(logs, "joint")
         fit.reweigh(logs)
         final = fit.joint(logs, "noise", iterations=15)
     except KeyboardInterrupt:
-        if warm is not None:
-            warm.wait()
+        warm.wait()
         if progress:
             sys.stderr.write("\n")
         partial = build_result(fit=fit, params=params, config=config, final=None,

@@ -9,7 +9,9 @@
 
 Each program returns the channels (C, N) and their exact forward-mode Jacobian with respect
 to the fit coordinates z (events included), or, batched, the channels of many z at once.
-The parameters not fitted enter as arguments, so one compile serves every start and seed.
+The parameters not fitted enter as arguments, so one compile serves every start and seed;
+the traced programs are kept on disk (``flexjax._batch.exported``), so a warm run neither
+traces nor compiles them.
 """
 
 from __future__ import annotations
@@ -23,6 +25,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .._batch.batch import BATCH_AXIS
+from .._batch.exported import StoredProgram
 from .._io.traces import Trace
 from .._loop.config import Config
 from .._loop.metrics import DIVERGED
@@ -79,7 +82,7 @@ def closed_jacobian(free: tuple[FreeParameter, ...], config: Config, zeros):
         jac, (out, (friction, status)) = jax.jacfwd(f, has_aux=True)(z)
         return out, jac, friction, status
 
-    return jax.jit(program)
+    return StoredProgram("identify-closed-jacobian", program, (free, config, zeros))
 
 
 @functools.lru_cache(maxsize=32)
@@ -90,7 +93,8 @@ def closed_batch(free: tuple[FreeParameter, ...], config: Config, zeros):
         out, (_, status) = _closed(z, base, free, config, zeros, BATCH_AXIS)
         return out, status
 
-    return jax.jit(jax.vmap(one, in_axes=(0, None), axis_name=BATCH_AXIS))
+    batched = jax.vmap(one, in_axes=(0, None), axis_name=BATCH_AXIS)
+    return StoredProgram("identify-closed-batch", batched, (free, config, zeros))
 
 
 @functools.lru_cache(maxsize=32)
@@ -105,7 +109,7 @@ def open_jacobian(free: tuple[FreeParameter, ...], config: Config, zeros):
         jac, (out, (friction, status)) = jax.jacfwd(f, has_aux=True)(z)
         return out, jac, friction, status
 
-    return jax.jit(program)
+    return StoredProgram("identify-open-jacobian", program, (free, config, zeros))
 
 
 @functools.lru_cache(maxsize=32)
@@ -123,7 +127,7 @@ def segments_jacobian(free: tuple[FreeParameter, ...], config: Config, zeros):
         return out, jz, js, status
 
     batched = jax.vmap(one, in_axes=(None, 0, None, 0, 0, 0), axis_name=BATCH_AXIS)
-    return jax.jit(batched)
+    return StoredProgram("identify-segments-jacobian", batched, (free, config, zeros))
 
 
 def fitting_config(config: Config) -> Config:
@@ -136,28 +140,32 @@ def fitting_config(config: Config) -> Config:
 
 
 class Warm:
-    """The closed-loop programs of ``logs`` compiled in a thread, by one call each with
-    example arguments (jit keeps what it compiled), while the fit's first stage runs on the
-    open-loop traces: on 2 cores the two compile side by side. ``wait()`` before using them.
-    Not a daemon: JAX still compiling in a daemon thread at shutdown can crash the process."""
+    """Programs compiled in threads while the fit goes on, by one call each with example
+    arguments (the program keeps what it compiled): ``jobs`` maps a name to a list of
+    (program, args), each job a thread. On 2 cores the fit's four programs compile two or
+    three at a time. ``wait(name)`` before a job's programs are used. Not daemons: JAX still
+    compiling in a daemon thread at shutdown can crash the process."""
 
-    def __init__(self, logs, z, base, width: int):
-        self._error: list = []
+    def __init__(self, jobs: dict):
+        self._threads = {}
+        for name, calls in jobs.items():
+            thread = threading.Thread(target=self._run, args=(calls,), daemon=False)
+            thread.start()
+            self._threads[name] = thread
 
-        def target():
-            try:
-                for log in logs:
-                    closed_jacobian(log.free, log.config, log.zeros)(z, base)
-                    Z = np.repeat(np.asarray(z)[None], width, 0)
-                    closed_batch(log.free, log.config, log.zeros)(Z, base)
-            except BaseException as exc:  # noqa: BLE001 - the fit's own call raises it again
-                self._error.append(exc)
+    @staticmethod
+    def _run(calls) -> None:
+        try:
+            for program, args in calls:
+                jax.block_until_ready(program(*args))
+        except BaseException:  # noqa: BLE001 - the fit's own call raises it again
+            pass
 
-        self._thread = threading.Thread(target=target, daemon=False)
-        self._thread.start()
-
-    def wait(self) -> None:
-        self._thread.join()
+    def wait(self, name: str | None = None) -> None:
+        """Wait for job ``name`` (None: every job)."""
+        for key, thread in self._threads.items():
+            if name is None or key == name:
+                thread.join()
 
 
 def diverged(status) -> np.ndarray:
