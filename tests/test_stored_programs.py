@@ -48,6 +48,24 @@ def test_a_corrupt_entry_is_compiled_again_and_rewritten(cache):
         assert entry.stat().st_size > 1000  # rewritten with a good entry
 
 
+def test_a_loaded_executable_that_fails_at_its_first_call_is_compiled_afresh(cache, monkeypatch):
+    """XLA's CPU runtime can refuse a loaded executable in a process that compiled others
+    first (NOT_FOUND at the call, seen in the test suite): the run compiles it instead."""
+    expected = exported.StoredProgram("toy", _program, key="k")(*ARGS)
+    import jax
+
+    class Refused:
+        def __call__(self, *args):
+            raise jax.errors.JaxRuntimeError("NOT_FOUND: Function fusion not found")
+
+    monkeypatch.setattr("jax.experimental.serialize_executable.deserialize_and_load",
+                        lambda *args, **kwargs: Refused())  # fmt: skip
+    program = exported.StoredProgram("toy", _program, key="k")
+    for _ in range(2):
+        out = program(*ARGS)
+        np.testing.assert_array_equal(np.asarray(out[0]), np.asarray(expected[0]))
+
+
 def test_the_key_follows_settings_and_shapes(cache):
     exported.StoredProgram("toy", _program, key="k")(*ARGS)
     exported.StoredProgram("toy", _program, key="other")(*ARGS)

@@ -7,7 +7,8 @@ on: its name and static settings (the caller's ``key``, e.g. the Config and the 
 parameters), the shapes and dtypes of its arguments, the JAX and jaxlib versions, the
 device kind, the CPU's model and instruction-set flags, and the source of every flexjax
 module (a changed line is a new key). An entry that cannot be read or loaded, or whose
-arguments do not match, is compiled again and rewritten (atomically), never used. Like
+arguments do not match, is compiled again and rewritten (atomically), never used; one that
+loads but fails at its first call is replaced in this run by a fresh compile. Like
 JAX's own compilation cache, the folder holds executables this user's runs compiled: load
 nothing from a folder others can write. ``FLEXJAX_PROGRAM_CACHE=0`` turns it off.
 """
@@ -100,10 +101,27 @@ class StoredProgram:
         path = cache_root() / FOLDER / f"{self.name}-{_key(self.name, self.key, signature)}"
         loaded = _load(path, leaves, signature)
         if loaded is not None:
-            return loaded
+            return self._checked(loaded, jitted, signature)
         compiled = jitted.lower(*leaves).compile()
         _store(path, compiled, signature)
         return compiled
+
+    def _checked(self, loaded, jitted, signature):
+        """``loaded`` on its first call, or, should it fail there, a fresh compile: XLA's CPU
+        runtime can refuse a loaded executable in a process that compiled others first
+        ("NOT_FOUND: Function ... not found"); the entry stays for a fresh process."""
+
+        def first(*leaves):
+            try:
+                out = jax.block_until_ready(loaded(*leaves))
+                call = loaded
+            except jax.errors.JaxRuntimeError:
+                call = jitted.lower(*leaves).compile()
+                out = call(*leaves)
+            self._calls[signature] = call
+            return out
+
+        return first
 
 
 def _load(path: Path, leaves, signature):
