@@ -101,7 +101,7 @@ def test_a_lock_file_replaced_between_open_and_lock_is_opened_again(tmp_path, mo
     folder = tmp_path / "out"
     folder.mkdir()
     (folder / ".flexjax.lock").write_text("")
-    entered, release, c_holds = threading.Event(), threading.Event(), threading.Event()
+    entered, c_holds = threading.Event(), threading.Event()
     calls = {"n": 0}
 
     def delayed():
@@ -135,7 +135,6 @@ def test_a_lock_file_replaced_between_open_and_lock_is_opened_again(tmp_path, mo
         a.join(30)
         assert outcome["a"] == "refused"
     finally:
-        release.set()
         c.kill()
         c.wait()
 

@@ -45,9 +45,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 class Residual:
     """The weighted output error of the traces at fit coordinates z, by primal simulations
-    (``fj.simulate`` / ``fj.simulate_plant``, jitted once), and its exact Jacobian."""
+    (``fj.simulate_trace``: the closed loop, or the plant replayed; jitted once), weighed as
+    the fit weighs it (encoder runs, the fit's final noise levels)."""
 
-    def __init__(self, result: fj.Identification, experiments, free_names):
+    def __init__(self, result: fj.Identification, experiments):
         self.result, self.experiments = result, experiments
         self.free = result.free
         self.config = result.config.replace(fractional="soe")
@@ -119,7 +120,7 @@ def run(args: argparse.Namespace) -> int:
     stages = {s["stage"]: s for s in result.stats["stages"]}
     searched = stages.get("search", stages.get("plant"))["values"]
     z_search = _z(result.free, searched)
-    residual = Residual(result, experiments, names)
+    residual = Residual(result, experiments)
     residual(z_search)  # compile the primal programs
     lower, upper = (np.array(b) for b in zip(*(p.z_bounds() for p in result.free)))
     rows[0]["cost"] = float(np.sum(residual(result.z) ** 2))

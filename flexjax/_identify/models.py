@@ -70,18 +70,29 @@ def _segment(z, state, base: Params, free, voltage, theta0, stuck, config, zeros
     return jnp.stack([run.series.theta_l, run.series.Gamma_l]), run.status
 
 
-@functools.lru_cache(maxsize=32)
-def closed_jacobian(free: tuple[FreeParameter, ...], config: Config, zeros):
-    """z, base -> (channels (3, N), d channels / dz (3, N, n), friction mode, status)."""
+def _with_jacobian(model):
+    """``model(z, *rest) -> (channels, (friction, status))`` as ``program(z, *rest) ->
+    (channels, d channels / dz, friction, status)``, the Jacobian by forward mode."""
 
-    def program(z, base):
+    def program(z, *rest):
         def f(y):
-            out, aux = _closed(y, base, free, config, zeros)
+            out, aux = model(y, *rest)
             return out, (out, aux)
 
         jac, (out, (friction, status)) = jax.jacfwd(f, has_aux=True)(z)
         return out, jac, friction, status
 
+    return program
+
+
+@functools.lru_cache(maxsize=32)
+def closed_jacobian(free: tuple[FreeParameter, ...], config: Config, zeros):
+    """z, base -> (channels (3, N), d channels / dz (3, N, n), friction mode, status)."""
+
+    def model(z, base):
+        return _closed(z, base, free, config, zeros)
+
+    program = _with_jacobian(model)
     return StoredProgram("identify-closed-jacobian", program, (free, config, zeros))
 
 
@@ -101,14 +112,10 @@ def closed_batch(free: tuple[FreeParameter, ...], config: Config, zeros):
 def open_jacobian(free: tuple[FreeParameter, ...], config: Config, zeros):
     """z, base, voltage, theta0 -> (channels (2, N), d channels / dz, friction, status)."""
 
-    def program(z, base, voltage, theta0):
-        def f(y):
-            out, aux = _open(y, base, free, voltage, theta0, config, zeros)
-            return out, (out, aux)
+    def model(z, base, voltage, theta0):
+        return _open(z, base, free, voltage, theta0, config, zeros)
 
-        jac, (out, (friction, status)) = jax.jacfwd(f, has_aux=True)(z)
-        return out, jac, friction, status
-
+    program = _with_jacobian(model)
     return StoredProgram("identify-open-jacobian", program, (free, config, zeros))
 
 

@@ -8,6 +8,7 @@ import math
 
 import numpy as np
 
+from .._batch.plant import simulate_plant
 from .._batch.scenarios import Batch
 from .._io.params_files import config_to_dict, params_to_dict
 from .._loop.config import Config
@@ -91,7 +92,7 @@ class Identification:
 
     def model(self, experiment: Experiment) -> dict:
         """The identified model's channels of ``experiment`` (and its friction mode, t)."""
-        return model_channels(self.params, fitting_config(self.config), experiment)
+        return simulate_trace(self.params, experiment, fitting_config(self.config))
 
     def to_dict(self) -> dict:
         """identify.json: parameters, correlation, warnings, traces, validation, statistics."""
@@ -139,13 +140,7 @@ def simulate_trace(params: Params, experiment: Experiment, config: Config | None
     gamma_l and, closed loop, u), its friction mode and t, as NumPy arrays; a closed-loop
     trace runs the whole loop of ``config`` (default ``Config()``), an open-loop one replays
     its u into the plant."""
-    return model_channels(params, Config() if config is None else config, experiment)
-
-
-def model_channels(params: Params, config: Config, experiment: Experiment) -> dict:
-    """The model's channels of an experiment's trace (and its friction mode, t)."""
-    from .._batch.plant import simulate_plant
-
+    config = Config() if config is None else config
     kind, trace = experiment
     cfg = with_horizon(config, trace.horizon)
     if kind == "closed":

@@ -22,7 +22,7 @@ from collections.abc import Iterator
 from pathlib import Path
 
 LOCK_NAME = ".flexjax.lock"
-_HELD: dict[str, list] = {}  # resolved folder -> [fd, depth], this process's holds
+_HELD: set[str] = set()  # resolved folders this process holds
 
 
 def _after_open() -> None:
@@ -86,12 +86,8 @@ def hold_folder(folder: str | os.PathLike, *, what: str = "folder") -> Iterator[
     (``a/b/c`` and the ``a/``, ``a/b/`` made for it) are removed at the end."""
     folder = Path(folder)
     key = str(folder.resolve())
-    if key in _HELD:  # nested in this process: held already
-        _HELD[key][1] += 1
-        try:
-            yield folder
-        finally:
-            _HELD[key][1] -= 1
+    if key in _HELD:  # nested in this process: held already, released by the outermost
+        yield folder
         return
     created = _missing_parents(folder)
     try:
@@ -101,11 +97,11 @@ def hold_folder(folder: str | os.PathLike, *, what: str = "folder") -> Iterator[
     except BaseException:
         _remove_empty(created)
         raise
-    _HELD[key] = [fd, 1]
+    _HELD.add(key)
     try:
         yield folder
     finally:
-        del _HELD[key]
+        _HELD.discard(key)
         with contextlib.suppress(FileNotFoundError):
             lock.unlink()  # while still locked: a waiter that opened it sees the unlink
         os.close(fd)
