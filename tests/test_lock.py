@@ -83,6 +83,7 @@ def _refused_from_another_process(folder) -> bool:
     return subprocess.run([sys.executable, "-c", code, str(folder)]).returncode == 3
 
 
+@pytest.mark.slow  # two subprocesses (2 s)
 def test_nested_blocks_hold_the_folder_until_the_outermost_ends(tmp_path):
     folder = tmp_path / "out"
     with fj.hold_folder(folder):
@@ -93,6 +94,7 @@ def test_nested_blocks_hold_the_folder_until_the_outermost_ends(tmp_path):
     assert not _refused_from_another_process(folder)
 
 
+@pytest.mark.slow  # two subprocesses (2 s)
 def test_a_lock_file_replaced_between_open_and_lock_is_opened_again(tmp_path, monkeypatch):
     """Race 1 and 2 of the issue: run A opens the lock file, then (a delay injected) run B
     takes the folder, finishes and removes the file, and run C takes it anew. A must not

@@ -36,6 +36,7 @@ def test_fed_the_closed_loops_voltage_it_is_the_closed_loops_plant(closed):
     np.testing.assert_array_equal(np.asarray(p.friction), np.asarray(s.friction))
 
 
+@pytest.mark.slow  # a batched program of its own (3 s)
 def test_batch_equals_one_by_one(closed):
     params, config, s = closed
     V = np.asarray(s.V)[:800]

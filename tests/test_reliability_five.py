@@ -139,6 +139,7 @@ def test_api_misuse_is_a_type_error():
             tu.Objective(tu.Space.create(), SHORT, fj.preset("paper"), chatter_weight=weight)
 
 
+@pytest.mark.slow  # compiles a batch program of its own (5 s)
 def test_a_program_placed_with_a_batch_over_other_leaves_is_refused():
     m = fj.sample(fj.preset("paper"), {"plant.m": (0.03, 0.05)}, 3, 1)
     k = fj.sample(fj.preset("paper"), {"environment.k_e": (10.0, 100.0)}, 3, 1)
