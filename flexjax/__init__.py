@@ -1,6 +1,13 @@
 """flexjax: differentiable, vectorised simulation of fractional-order sliding-mode
 impedance control of a single-link flexible arm (the closed loop of Fig. 3)."""
 
+from ._base.files import atomic_path as atomic_path
+from ._base.files import json_ready as json_ready
+from ._base.files import save_npz_atomic as save_npz_atomic
+from ._base.files import write_json_atomic as write_json_atomic
+from ._base.files import write_text_atomic as write_text_atomic
+from ._base.fingerprint import fingerprint as fingerprint
+from ._base.programs import StoredProgram as StoredProgram
 from ._base.pytree import is_integer as is_integer
 from ._base.pytree import is_real as is_real
 from ._batch.batch import DEFAULT_CHUNK as DEFAULT_CHUNK
@@ -66,12 +73,6 @@ from ._identify.result import simulate_trace as simulate_trace
 from ._identify.synthetic import excite as excite
 from ._identify.synthetic import multisine as multisine
 from ._identify.synthetic import synthetic_trace as synthetic_trace
-from ._io.files import atomic_path as atomic_path
-from ._io.files import json_ready as json_ready
-from ._io.files import save_npz_atomic as save_npz_atomic
-from ._io.files import write_json_atomic as write_json_atomic
-from ._io.files import write_text_atomic as write_text_atomic
-from ._io.fingerprint import fingerprint as fingerprint
 from ._io.lock import hold_folder as hold_folder
 from ._io.params_files import config_from_dict as config_from_dict
 from ._io.params_files import config_to_dict as config_to_dict

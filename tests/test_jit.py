@@ -96,7 +96,9 @@ def test_concrete_calls_compile_without_checkpoints_and_agree_with_them():
             np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-12, err_msg=name)
     cached = fj._loop.simulate._run_jit._cache_size()
     fj.simulate(params, config.replace(surface="pd"), series=False)
-    key = (params, config.replace(surface="pd").primal(), False, fj.known_zeros(params))
+    key = dict(
+        config=config.replace(surface="pd").primal(), series=False, zeros=fj.known_zeros(params)
+    )
     assert fj._loop.simulate._run_jit._cache_size() == cached  # the primal program, reused
-    fj._loop.simulate._run_jit(*key)  # and it is the primal one: no new compile
+    fj._loop.simulate._run_jit(params, **key)  # and it is the primal one: no new compile
     assert fj._loop.simulate._run_jit._cache_size() == cached

@@ -1,15 +1,16 @@
-"""Compiled programs kept on disk (flexjax._batch.exported): a loaded executable gives what
+"""Compiled programs kept on disk (flexjax._base.programs): a loaded executable gives what
 the compiled one gave, bit for bit; a corrupt or foreign entry is compiled again and
 rewritten, never used; the key follows the static settings and the argument shapes; the
 switch turns it off."""
 
 from __future__ import annotations
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from flexjax._batch import exported
+from flexjax._base import programs as exported
 
 
 def _program(x, params):
@@ -79,3 +80,46 @@ def test_the_switch_turns_it_off(cache, monkeypatch):
     monkeypatch.setenv(exported.OFF, "0")
     out = exported.StoredProgram("toy", _program, key="k")(*ARGS)
     assert np.asarray(out[0]).shape == (7,) and not cache.exists()
+
+
+def _scaled(x, params, *, power):
+    return {"y": jnp.sin(x) ** power * params["a"], "n": (jnp.sum(x), x[:2])}
+
+
+def test_static_arguments_and_pytree_outputs_are_kept(cache):
+    """A new run's program loads the stored executable (nothing traced) and returns the same
+    pytree; a static argument of another value is another program."""
+    first = exported.StoredProgram("pow", _scaled, static_argnames=("power",))
+    a = first(*ARGS, power=2)
+    assert (first.traces, first.loads) == (1, 0)
+    again = exported.StoredProgram("pow", _scaled, static_argnames=("power",))
+    b = again(*ARGS, power=2)
+    assert (again.traces, again.loads) == (0, 1)
+    assert jax.tree.structure(a) == jax.tree.structure(b)
+    for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b)):
+        np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+    np.testing.assert_allclose(np.asarray(b["y"]), np.sin(ARGS[0]) ** 2 * 2.0, rtol=1e-15)
+    c = again(*ARGS, power=3)
+    assert again.traces == 1 and len(list(cache.iterdir())) == 2
+    np.testing.assert_allclose(np.asarray(c["y"]), np.sin(ARGS[0]) ** 3 * 2.0, rtol=1e-15)
+
+
+def test_traced_calls_go_to_the_plain_jit_and_differentiate(cache):
+    program = exported.StoredProgram("pow", _scaled, static_argnames=("power",))
+
+    def f(x):
+        return jnp.sum(program(x, ARGS[1], power=2)["y"])
+
+    x = ARGS[0]
+    grad = jax.grad(f)(x)
+    np.testing.assert_allclose(np.asarray(grad), 2.0 * 2.0 * np.sin(x) * np.cos(x), rtol=1e-14)
+    assert not cache.exists()  # nothing stored for traced calls
+    np.testing.assert_allclose(float(jax.jit(f)(x)), float(f(x)), rtol=1e-15)
+
+
+def test_weak_and_strong_scalars_are_other_signatures(cache):
+    program = exported.StoredProgram("toy", _program, key="k")
+    weak = program(ARGS[0], {"a": 2.0, "b": -0.5})  # Python floats: weakly typed
+    strong = program(*ARGS)
+    np.testing.assert_array_equal(np.asarray(weak[0]), np.asarray(strong[0]))
+    assert len(list(cache.iterdir())) == 2

@@ -8,6 +8,7 @@ detection and force regulation all happen inside the run (t_c = 0.5, t_p = 0.7 s
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import os
@@ -18,6 +19,7 @@ import textwrap
 import time
 from pathlib import Path
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -110,11 +112,11 @@ def test_short_optimisation_decreases_J_without_recompiling(smooth, tmp_path):
     assert result.history[0]["J"] == pytest.approx(start, rel=1e-14)
     # One trace of the gradient for the module (shared with the FD test), one of the update
     # per optimize call, whatever the number of iterations.
-    assert objective.jitted.traces["value_and_grad"] == 1
+    assert objective.jitted.builds["value_and_grad"] == 1
     assert result.n_traces <= 2
     again = tu.optimize(objective, z0, tu.Settings(iters=3), progress=False)
     assert again.n_traces == 1  # the update only: the gradient was not traced again
-    assert objective.jitted.traces["value_and_grad"] == 1
+    assert objective.jitted.builds["value_and_grad"] == 1
 
 
 def test_resume_equals_uninterrupted_run(smooth, tmp_path):
@@ -371,3 +373,21 @@ def test_step_check_halves_the_plant_step_and_reports_the_controller_period():
     assert check["plant"]["rel_change"] < 1e-8
     assert check["max_rel_change"] == check["plant"]["rel_change"]
     assert check["controller"]["rel_change"] > 100 * check["plant"]["rel_change"]
+
+
+def test_a_later_run_loads_the_objectives_programs_and_gets_the_same_bits(smooth):
+    """The population program is stored on disk by its first build; a later run (a new
+    shared entry, as in a new process) loads it, traces nothing, and gives the same values
+    bit for bit."""
+    from tuning import _objective
+
+    objective, z0 = smooth
+    Z = np.stack([z0, z0 + 0.05])
+    first = objective.jitted.population(Z)
+    _objective._SHARED.clear()
+    later = dataclasses.replace(objective)  # a new objective: a new cached ``jitted``
+    again = later.jitted.population(Z)
+    assert later.jitted.shared._traces["population"] == 0
+    assert later.jitted.builds["population"] == 1  # loaded
+    for a, b in zip(jax.tree.leaves(first), jax.tree.leaves(again)):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))

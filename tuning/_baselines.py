@@ -34,6 +34,7 @@ import numpy as np
 import flexjax as fj
 
 from ._checkpoint import RESTART, charged, load_run, restore, run_fingerprint, save_checkpoint
+from ._cma import import_cma
 from ._objective import Objective
 
 
@@ -123,8 +124,7 @@ class CMAES:
         _check_method(self, popsize=2, positive=("sigma0",))
 
     def init(self, z0: np.ndarray):
-        import cma
-
+        cma = import_cma()
         opts = {
             "popsize": self.popsize,
             "seed": self.seed + 1,

@@ -327,7 +327,8 @@ class Objective:
         """Compiled ``value(z)``, ``value_and_grad(z)`` and ``population(Z)`` on this
         objective's scenarios. The compiled functions take the scenarios as an argument and
         are shared by every objective with the same :meth:`static_key` (e.g. a training and a
-        held-out batch of the same size compile once); ``jitted.traces`` counts traces."""
+        held-out batch of the same size compile once); ``jitted.builds`` counts the programs
+        built (traced or loaded)."""
         return BoundJitted(_shared_jitted(self), self.params)
 
     @property
@@ -354,25 +355,38 @@ def _n_scenarios(params) -> int:
 
 
 class Jitted:
-    """``jax.jit`` of an objective's entry points as functions of (z, params), with a trace
-    counter per entry point."""
+    """``jax.jit`` of an objective's entry points as functions of (z, params), kept on disk
+    (``flexjax`` stored programs: a later run loads them, nothing traced), with a count per
+    entry point of the programs built (traced, or loaded from disk)."""
+
+    NAMES = ("value", "value_and_grad", "population", "gradients")
 
     def __init__(self, objective: Objective):
-        self.traces = {"value": 0, "value_and_grad": 0, "population": 0, "gradients": 0}
+        self._traces = dict.fromkeys(self.NAMES, 0)
+        self._programs = {}
 
         def counted(name):
             fn = getattr(objective, name)
 
             def traced(z, params, zeros=()):
-                self.traces[name] += 1
+                self._traces[name] += 1
                 return fn(z, fj.pin_zeros(params, zeros))
 
-            return jax.jit(traced, static_argnames="zeros")
+            self._programs[name] = program = fj.StoredProgram(
+                f"tune-{name}", traced, objective.static_key(), static_argnames=("zeros",),
+                packages=("flexjax", "tuning"),
+            )  # fmt: skip
+            return program
 
         self.value = counted("value")
         self.value_and_grad = counted("value_and_grad")
         self.population = counted("population")
         self.gradients = counted("gradients")
+
+    @property
+    def builds(self) -> dict:
+        """Programs built per entry point: traces plus executables loaded from disk."""
+        return {n: self._traces[n] + self._programs[n].loads for n in self.NAMES}
 
 
 _SHARED: dict = {}
@@ -403,8 +417,8 @@ class BoundJitted:
         self.gradients = functools.partial(shared.gradients, **bound)
 
     @property
-    def traces(self) -> dict:
-        return self.shared.traces
+    def builds(self) -> dict:
+        return self.shared.builds
 
 
 def summary(aux: dict) -> dict:

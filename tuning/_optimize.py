@@ -124,7 +124,7 @@ class TuneResult:
     n_iters: int
     stopped: str  # "iterations", "early stopping", "budget", "line search"
     wall_s: float  # wall time of all iterations, summed over resumed runs (compile included)
-    n_traces: int  # traces of the step's jitted parts so far (Adam: gradient + update)
+    n_traces: int  # programs built for the step so far, traced or loaded (Adam: gradient + update)
 
 
 class LoopState(NamedTuple):
@@ -194,8 +194,8 @@ class _AdamStep:
 
     @property
     def traces(self) -> int:
-        """Traces of the update and of the objective's gradient."""
-        return self._traces + self.objective.jitted.traces["value_and_grad"]
+        """Programs built for the update and the objective's gradient (traced or loaded)."""
+        return self._traces + self.objective.jitted.builds["value_and_grad"]
 
     def __call__(self, z, state, loop: LoopState) -> _Outcome:
         settings = self.settings

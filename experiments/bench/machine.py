@@ -16,6 +16,8 @@ from pathlib import Path
 
 import jax
 
+from ..common import cpu_model
+
 ROOT = Path(__file__).resolve().parents[2]
 
 
@@ -34,8 +36,9 @@ def load_average() -> list[float] | None:
 
 
 def machine() -> dict:
-    """The devices of this process, JAX, Python and the CPU."""
+    """The devices of this process, JAX, Python and the CPU (model, AVX-512 or not)."""
     device = jax.devices()[0]
+    model, avx512 = cpu_model()
     return {
         "devices": [str(d) for d in jax.devices()],
         "platform": device.platform,
@@ -43,6 +46,8 @@ def machine() -> dict:
         "jax": jax.__version__,
         "python": platform.python_version(),
         "cpu": platform.processor() or platform.machine(),
+        "cpu_model": model,
+        "avx512": avx512,
         "cpu_count": os.cpu_count(),
     }
 

@@ -245,16 +245,19 @@ def _run_tune(opts: Options, directory: Path, base: fj.Params, arm) -> dict:
         "cmaes": cma.J,
         "random": rnd.J,
     }
+    # the searched sets' reports, one thread each (their programs run on both cores), while
+    # the transients figure is drawn here
+    reporting = {
+        m: Ahead(_reports, space, points[m], base, held.params, exact_config) for m in SEARCHES
+    }
+    plot_transients(space, points, base=base, config=exact_config, out=directory / "transients.png")
     results = {"run": _run_record(opts, config, exact_config, objective, settings=settings)}
     results["run"]["gradient_price"] = price
     results["run"]["lockstep"] = [m.name for m in searches]  # one stream, one clock
     results["held_out"] = {}
     results["step_check"] = {}
     for method, z in points.items():
-        if method == "paper":
-            nominal, held_out, steps = table_ii.result()
-        else:
-            nominal, held_out, steps = _reports(space, z, base, held.params, exact_config)
+        nominal, held_out, steps = (table_ii if method == "paper" else reporting[method]).result()
         nominal["params"] = space.values_float(z)
         nominal["lyapunov"] = _lyapunov_ok(space, z, base)
         results[method] = nominal
@@ -299,7 +302,6 @@ def _run_tune(opts: Options, directory: Path, base: fj.Params, arm) -> dict:
         results["params_files"][m] = str(path)
     fj.write_json_atomic(directory / "tune.json", results)
     plot_convergence(results, directory / "convergence.png")
-    plot_transients(space, points, base=base, config=exact_config, out=directory / "transients.png")
     return results
 
 

@@ -12,10 +12,11 @@ import jax.numpy as jnp
 import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
+from .._base.files import save_npz_atomic
+from .._base.fingerprint import fingerprint
+from .._base.programs import StoredProgram
 from .._base.pytree import is_integer
 from .._control.schedule import core_ndims, n_knots
-from .._io.files import save_npz_atomic
-from .._io.fingerprint import fingerprint
 from .._io.paths import check_checkpoint, load_npz
 from .._io.progress import Progress
 from .._loop.config import Config
@@ -98,7 +99,9 @@ def _compiled(
     batched = jax.vmap(
         lambda p: _run(p, config, series, zeros, BATCH_AXIS), in_axes=(axes,), axis_name=BATCH_AXIS
     )
-    return jax.jit(batched, compiler_options=(compiler_options() or None) if wide else None)
+    options = (compiler_options() or None) if wide else None
+    key = (tuple(axes_key), str(treedef), config, series, zeros)
+    return StoredProgram("batch", batched, key, compiler_options=options)
 
 
 def _take(params: Params, axes_key, index: np.ndarray) -> Params:

@@ -10,7 +10,7 @@
 Each program returns the channels (C, N) and their exact forward-mode Jacobian with respect
 to the fit coordinates z (events included), or, batched, the channels of many z at once.
 The parameters not fitted enter as arguments, so one compile serves every start and seed;
-the traced programs are kept on disk (``flexjax._batch.exported``), so a warm run neither
+the traced programs are kept on disk (``flexjax._base.programs``), so a warm run neither
 traces nor compiles them.
 """
 
@@ -24,8 +24,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .._base.programs import StoredProgram
 from .._batch.batch import BATCH_AXIS
-from .._batch.exported import StoredProgram
 from .._io.traces import Trace
 from .._loop.config import Config
 from .._loop.metrics import DIVERGED

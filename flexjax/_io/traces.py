@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .files import save_npz_atomic, write_text_atomic
+from .._base.files import save_npz_atomic, write_text_atomic
 
 COLUMNS = ("t", "u", "theta_l", "gamma_l")
 MIN_ROWS = 100

@@ -15,6 +15,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .._base.programs import StoredProgram
 from .._control.impedance import ImpedanceState
 from .._control.schedule import core_ndims, is_schedule, n_knots
 from .._control.sliding import nominal_model
@@ -281,7 +282,8 @@ def _scan_blocks(run_block, state, samples, groups: bool):
     return state, outputs
 
 
-_run_jit = jax.jit(_run, static_argnames=("config", "series", "zeros"))
+# one scenario's loop, kept on disk by concrete calls (a later run loads it: nothing traced)
+_run_jit = StoredProgram("simulate", _run, static_argnames=("config", "series", "zeros"))
 
 
 def check_config(config: Config) -> None:
@@ -339,4 +341,4 @@ def simulate(params: Params, config: Config | None = None, *, series: bool = Tru
     )
     traced = any(isinstance(leaf, jax.core.Tracer) for leaf in jax.tree.leaves(params))
     compiled = config if traced else config.primal()  # concrete: never differentiated
-    return _run_jit(params, compiled, series, known_zeros(params))
+    return _run_jit(params, config=compiled, series=series, zeros=known_zeros(params))

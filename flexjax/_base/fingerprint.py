@@ -57,7 +57,7 @@ def _update_tree(digest, tree) -> None:
     digest.update(b"t" + str(treedef).encode())
     for path, leaf in leaves:
         digest.update(jax.tree_util.keystr(path).encode())
-        _update(digest, np.asarray(leaf, dtype=np.float64))
+        _update(digest, leaf if isinstance(leaf, str) else np.asarray(leaf, dtype=np.float64))
 
 
 def fingerprint(*parts, length: int = 16) -> str:
