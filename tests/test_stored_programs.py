@@ -123,3 +123,19 @@ def test_weak_and_strong_scalars_are_other_signatures(cache):
     strong = program(*ARGS)
     np.testing.assert_array_equal(np.asarray(weak[0]), np.asarray(strong[0]))
     assert len(list(cache.iterdir())) == 2
+
+
+def test_threads_calling_one_signature_build_it_once(cache):
+    import threading
+
+    program = exported.StoredProgram("pow", _scaled, static_argnames=("power",))
+    outs = []
+    threads = [threading.Thread(target=lambda: outs.append(program(*ARGS, power=2)))
+               for _ in range(4)]  # fmt: skip
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert program.traces == 1 and len(outs) == 4
+    for out in outs:
+        np.testing.assert_array_equal(np.asarray(out["y"]), np.asarray(outs[0]["y"]))

@@ -112,6 +112,8 @@ class StoredProgram:
                               compiler_options=self.compiler_options)  # fmt: skip
         self.traces = self.loads = 0
         self._calls: dict = {}
+        self._lock = threading.Lock()
+        self._building: dict = {}  # a lock per signature being built
 
     def __call__(self, *args, **kwargs):
         static = {k: kwargs.pop(k) for k in self.static_argnames if k in kwargs}
@@ -122,7 +124,12 @@ class StoredProgram:
         signature = (str(treedef), _signature(leaves), fingerprint(static, length=32))
         call = self._calls.get(signature)
         if call is None:
-            call = self._calls[signature] = self._build(leaves, treedef, static, signature)
+            with self._lock:
+                building = self._building.setdefault(signature, threading.Lock())
+            with building:  # one build per signature: another thread's call waits for it
+                call = self._calls.get(signature)
+                if call is None:
+                    call = self._calls[signature] = self._build(leaves, treedef, static, signature)
         return call(*leaves)
 
     def _cache_size(self) -> int:
