@@ -391,3 +391,20 @@ def test_a_later_run_loads_the_objectives_programs_and_gets_the_same_bits(smooth
     assert later.jitted.builds["population"] == 1  # loaded
     for a, b in zip(jax.tree.leaves(first), jax.tree.leaves(again)):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+
+
+def test_a_wide_population_in_threads_is_the_one_call_bit_for_bit(smooth):
+    """tuning/_threads.py: the rows of a population split over two threads give what one
+    call of all the rows gives (each part by the same program at the part's width)."""
+    from tuning import _threads
+
+    objective, z0 = smooth
+    rng = np.random.default_rng(0)
+    Z = z0 + 0.05 * rng.standard_normal((32, z0.size))
+    assert _threads.parts_of(32, cores=2) == 2 and _threads.parts_of(24, cores=2) == 1
+    assert _threads.parts_of(48, cores=4) == 3 and _threads.parts_of(31, cores=2) == 1
+    one = jax.device_get(objective.jitted.population(Z))
+    values, aux = _threads.population(objective, Z, parts=2)
+    np.testing.assert_array_equal(values, np.asarray(one[0]))
+    for key in aux:
+        np.testing.assert_array_equal(aux[key], np.asarray(one[1][key]))

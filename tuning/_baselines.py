@@ -2,9 +2,9 @@
 :class:`CMAES` (the ``cma`` library) or :class:`RandomSearch` (greedy). Both search the same
 unconstrained z as the gradient methods (so the same boxes, Lyapunov bounds and
 dp/dsigma * T bound hold), start from the same point (Table II), and evaluate each population
-in ONE batched call (``Objective.population``: simulate_vmap with the gains batched). A
-population of P over n scenarios costs P n simulations; a run stops before a population would
-exceed the budget.
+in ONE batched call (``Objective.population``, over the cores where wide: tuning/_threads.py).
+A population of P over n scenarios costs P n simulations; a run stops before it would exceed
+the budget.
 
 A method is a frozen dataclass of its settings with the ask/tell interface :func:`search`
 drives: ``init(z0) -> state``, ``ask(state, best_z, *, first) -> Z`` (popsize, d),
@@ -36,6 +36,7 @@ import flexjax as fj
 from ._checkpoint import RESTART, charged, load_run, restore, run_fingerprint, save_checkpoint
 from ._cma import import_cma
 from ._objective import Objective
+from ._threads import population as threaded_population
 
 
 @dataclasses.dataclass(frozen=True)
@@ -63,7 +64,7 @@ def _population(
     Z = np.asarray(Z, dtype=np.float64)
     n_proc = jax.process_count() if share else 1
     if members_per_call is None and n_proc == 1:
-        values, aux = objective.jitted.population(Z)
+        values, aux = threaded_population(objective, Z)
     else:
         size = len(Z)
         per = members_per_call or -(-size // n_proc)
@@ -124,7 +125,6 @@ class CMAES:
         _check_method(self, popsize=2, positive=("sigma0",))
 
     def init(self, z0: np.ndarray):
-        cma = import_cma()
         opts = {
             "popsize": self.popsize,
             "seed": self.seed + 1,
@@ -136,7 +136,7 @@ class CMAES:
             "tolflatfitness": 10**9,
             "tolstagnation": 10**9,
         }
-        return cma.CMAEvolutionStrategy(z0, self.sigma0, opts)
+        return import_cma().CMAEvolutionStrategy(z0, self.sigma0, opts)
 
     def ask(self, es, best_z: np.ndarray, *, first: bool) -> np.ndarray:
         return np.asarray(es.ask(), dtype=np.float64)

@@ -19,6 +19,7 @@ gradient mode; the gains and scenarios do not change the price and are not in it
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
 import math
@@ -31,6 +32,9 @@ import jax
 import numpy as np
 
 import flexjax as fj
+
+from ._threads import parts_of
+from ._threads import population as threaded_population
 
 POPSIZE = 16  # members of the population that defines one simulation's time
 PRICES_FILE = "gradient_prices.json"
@@ -68,6 +72,7 @@ def price_key(objective, popsize: int = POPSIZE) -> str:
         "n_scenarios": objective.n_scenarios,
         "mode": objective.mode,
         "popsize": popsize,
+        "threads": parts_of(popsize),  # the population as the searches evaluate it
     }
     text = json.dumps(shape, sort_keys=True, default=str)
     return hashlib.sha256(text.encode()).hexdigest()[:20]
@@ -90,7 +95,9 @@ def measure_price(objective, z, repeats: int = 5, popsize: int = POPSIZE) -> dic
     popsize = int(popsize)
     z = np.asarray(z, dtype=np.float64)
     Z = np.repeat(z[None], popsize, axis=0)
-    calls = ((objective.jitted.population, Z), (objective.jitted.value_and_grad, z))
+    # the population as the searches evaluate it (in threads where it is wide)
+    calls = ((functools.partial(threaded_population, objective), Z),
+             (objective.jitted.value_and_grad, z))  # fmt: skip
     for fn, arg in calls:
         jax.block_until_ready(fn(arg))  # compile and warm
     times = [[_seconds(fn, arg) for fn, arg in calls] for _ in range(repeats)]
