@@ -139,3 +139,49 @@ def test_threads_calling_one_signature_build_it_once(cache):
     assert program.traces == 1 and len(outs) == 4
     for out in outs:
         np.testing.assert_array_equal(np.asarray(out["y"]), np.asarray(outs[0]["y"]))
+
+
+_WARM_XLA_CACHE = """
+import json, sys
+import jax, jax.numpy as jnp, numpy as np
+jax.config.update("jax_enable_x64", True)
+jax.config.update("jax_compilation_cache_dir", sys.argv[1])
+jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
+from flexjax._base import programs
+def f(x, p):
+    y = jnp.sin(x) * p["a"] + jnp.cumsum(jnp.exp(-x)) ** 2
+    return jax.lax.fori_loop(0, 50, lambda i, v: jnp.tanh(v) * 1.01 + p["b"], y)
+program = programs.StoredProgram("afresh", f, key="k")
+out = program(np.linspace(0, 1, 64), {"a": np.float64(2.0), "b": np.float64(0.1)})
+print(json.dumps({"traces": program.traces, "loads": program.loads, "sum": float(np.sum(out))}))
+"""
+
+
+@pytest.mark.slow
+def test_a_program_stored_while_the_xla_cache_is_warm_loads_in_a_later_process(tmp_path):
+    """An executable JAX's compilation cache hands back serialises without its kernels: stored,
+    it loaded in the next process and failed at its first call (NOT_FOUND), so that run traced
+    and compiled again. Measured with the cache read left on (``_compiled_afresh`` a no-op):
+    the third process below traced once; stored programs compile without reading it."""
+    import json
+    import os
+    import shutil
+    import subprocess
+    import sys
+
+    env = {**os.environ, "FLEXJAX_CACHE_DIR": str(tmp_path / "fj")}
+    env.pop(exported.OFF, None)
+
+    def run():
+        done = subprocess.run([sys.executable, "-c", _WARM_XLA_CACHE, str(tmp_path / "xla")],
+                              capture_output=True, text=True, env=env, timeout=300)  # fmt: skip
+        assert done.returncode == 0, done.stderr[-2000:]
+        return json.loads(done.stdout.strip().splitlines()[-1])
+
+    first = run()  # compiled and stored; JAX's cache written too
+    shutil.rmtree(tmp_path / "fj" / exported.FOLDER)
+    second = run()  # JAX's cache warm: compiled again and stored
+    third = run()  # a later run: loads, runs, traces nothing
+    assert (first["loads"], second["loads"], third["loads"]) == (0, 0, 1)
+    assert third["traces"] == 0
+    assert first["sum"] == second["sum"] == third["sum"]
