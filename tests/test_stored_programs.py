@@ -161,7 +161,7 @@ print(json.dumps({"traces": program.traces, "loads": program.loads, "sum": float
 def test_a_program_stored_while_the_xla_cache_is_warm_loads_in_a_later_process(tmp_path):
     """An executable JAX's compilation cache hands back serialises without its kernels: stored,
     it loaded in the next process and failed at its first call (NOT_FOUND), so that run traced
-    and compiled again. Measured with the cache read left on (``_compiled_afresh`` a no-op):
+    and compiled again. Measured with the cache read left on (``cache_unread`` a no-op):
     the third process below traced once; stored programs compile without reading it."""
     import json
     import os

@@ -10,7 +10,7 @@ of every module of the packages it is built from (flexjax's, and e.g. tuning's: 
 line is a new key). An entry that cannot be read or loaded, or whose arguments do not
 match, is compiled again and rewritten (atomically), never used; one that loads but fails
 at its first call is compiled afresh and rewritten. What is stored is compiled by XLA, never
-taken from JAX's compilation cache (see ``_compiled_afresh``). Like JAX's own compilation
+taken from JAX's compilation cache (see ``cache.cache_unread``). Like JAX's own compilation
 cache, the folder holds executables this user's runs compiled: load nothing from a folder
 others can write. ``FLEXJAX_PROGRAM_CACHE=0`` turns it off.
 
@@ -32,7 +32,7 @@ from pathlib import Path
 
 import jax
 
-from .cache import cache_root, compilation_cache_wanted
+from .cache import cache_root, cache_unread, compilation_cache_wanted
 from .files import atomic_path
 from .fingerprint import fingerprint
 
@@ -153,7 +153,7 @@ class StoredProgram:
         if loaded is not None:
             self.loads += 1
             return self._checked(loaded, jitted, signature, path)
-        with _compiled_afresh():  # an executable JAX's cache gave cannot be stored again
+        with cache_unread():  # an executable JAX's cache gave cannot be stored again
             compiled = jitted.lower(*leaves).compile()
         _store(path, compiled, signature)
         return compiled
@@ -176,7 +176,7 @@ class StoredProgram:
                 out = jax.block_until_ready(loaded(*leaves))
                 call = loaded
             except jax.errors.JaxRuntimeError:
-                with _compiled_afresh():
+                with cache_unread():
                     call = jitted.lower(*leaves).compile()
                 _store(path, call, signature)
                 out = call(*leaves)
@@ -184,36 +184,6 @@ class StoredProgram:
             return out
 
         return first
-
-
-_FRESH = threading.local()  # .on: this thread's compiles do not read JAX's compilation cache
-
-
-@contextlib.contextmanager
-def _compiled_afresh():
-    """Compiles in this block (this thread) skip reading JAX's persistent compilation cache.
-
-    XLA:CPU's executable loaded from that cache serialises without its kernels: stored
-    again, it loads in a later process and fails at its first call ("NOT_FOUND: Function
-    ... not found"). A stored program is therefore compiled by XLA itself, once."""
-    from jax._src import compilation_cache
-
-    read = compilation_cache.get_executable_and_time
-    if not getattr(read, "_flexjax_afresh", False):
-
-        def get_executable_and_time(*args, **kwargs):
-            if getattr(_FRESH, "on", False):
-                return None, None
-            return read(*args, **kwargs)
-
-        get_executable_and_time._flexjax_afresh = True
-        get_executable_and_time._flexjax_wrapped = getattr(read, "_flexjax_wrapped", False)
-        compilation_cache.get_executable_and_time = get_executable_and_time
-    _FRESH.on = True
-    try:
-        yield
-    finally:
-        _FRESH.on = False
 
 
 def _load(path: Path, leaves, signature):

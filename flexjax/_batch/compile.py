@@ -9,7 +9,6 @@ option is passed.
 
 from __future__ import annotations
 
-import contextlib
 import functools
 import os
 import sys
@@ -17,24 +16,17 @@ from pathlib import Path
 
 import jax
 
-from .._base.cache import cache_root, compilation_cache_wanted
+from .._base.cache import cache_root, compilation_cache_wanted, replace_unreadable_entries
+from .._base.machine import cpu_info
 
 _WIDE = {"xla_cpu_prefer_vector_width": 512}
-
-
-def _cpu_has_avx512() -> bool:
-    try:
-        with open("/proc/cpuinfo") as f:
-            return any(line.startswith("flags") and " avx512f" in line for line in f)
-    except OSError:
-        return False
 
 
 @functools.cache
 def compiler_options() -> dict:
     """The options to compile the loop with (decided once, at the first compile: the
     backend is then fixed)."""
-    if jax.default_backend() != "cpu" or not _cpu_has_avx512():
+    if jax.default_backend() != "cpu" or "avx512f" not in cpu_info()[1]:
         return {}
     try:  # an older jaxlib refuses options it does not know
         jax.jit(lambda x: x + 1.0, compiler_options=_WIDE).lower(1.0).compile()
@@ -70,31 +62,5 @@ def use_compilation_cache(directory: str | os.PathLike | None = None) -> Path | 
     except OSError:  # an unwritable home: compile as before
         return None
     jax.config.update("jax_compilation_cache_dir", str(folder))
-    _replace_unreadable_entries(folder)
+    replace_unreadable_entries(folder)
     return folder
-
-
-def _replace_unreadable_entries(folder: Path) -> None:
-    """An entry JAX cannot read (a file truncated by a killed process) is deleted when the
-    read fails, so the compile that follows writes a good one: JAX never overwrites an
-    existing entry, and would warn and recompile on every later run. (JAX's reader is
-    wrapped where this JAX has it; elsewhere nothing changes.)"""
-    try:
-        from jax._src import compilation_cache
-    except ImportError:  # pragma: no cover - another JAX layout
-        return
-    read = getattr(compilation_cache, "get_executable_and_time", None)
-    if read is None or getattr(read, "_flexjax_wrapped", False):
-        return
-
-    def get_executable_and_time(cache_key, *args, **kwargs):
-        try:
-            return read(cache_key, *args, **kwargs)
-        except Exception:
-            entry = folder / f"{cache_key}-cache"
-            with contextlib.suppress(OSError):
-                entry.unlink()
-            raise  # JAX warns once and compiles; the compile writes a fresh entry
-
-    get_executable_and_time._flexjax_wrapped = True
-    compilation_cache.get_executable_and_time = get_executable_and_time
