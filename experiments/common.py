@@ -5,7 +5,6 @@ killed run."""
 from __future__ import annotations
 
 import math
-import platform
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
@@ -75,22 +74,6 @@ PARAMETERS: dict[str, tuple[str, tuple[str, ...]]] = {
     "L": ("gains", ("L_free", "L_contact")),
     "phi": ("gains", ("phi",)),
 }
-
-
-def cpu_model() -> tuple[str, bool]:
-    """The CPU's model name and whether it has AVX-512 (``/proc/cpuinfo``; elsewhere
-    ``platform.processor()`` and False)."""
-    name, avx512 = platform.processor() or platform.machine(), False
-    try:
-        lines = Path("/proc/cpuinfo").read_text().splitlines()
-    except OSError:
-        return name, avx512
-    for line in lines:
-        if line.startswith("model name"):
-            name = line.split(":", 1)[1].strip()
-        elif line.startswith("flags"):
-            avx512 = " avx512f" in line
-    return name, avx512
 
 
 def enable_x64() -> None:

@@ -7,6 +7,7 @@ from ._base.files import save_npz_atomic as save_npz_atomic
 from ._base.files import write_json_atomic as write_json_atomic
 from ._base.files import write_text_atomic as write_text_atomic
 from ._base.fingerprint import fingerprint as fingerprint
+from ._base.machine import cpu_info as cpu_info
 from ._base.programs import StoredProgram as StoredProgram
 from ._base.pytree import is_integer as is_integer
 from ._base.pytree import is_real as is_real

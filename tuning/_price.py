@@ -24,7 +24,6 @@ import hashlib
 import json
 import math
 import os
-import platform
 import time
 from pathlib import Path
 
@@ -47,14 +46,7 @@ def cache_path() -> Path:
 
 def machine() -> dict:
     """What the price depends on beside the problem: CPU model, cores, JAX, backend."""
-    model = platform.processor() or platform.machine()
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                model = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
+    model, _ = fj.cpu_info()
     return {
         "cpu": model,
         "cores": fj.available_cores(),

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import jax
 
-from ..common import cpu_model
+import flexjax as fj
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -38,7 +38,7 @@ def load_average() -> list[float] | None:
 def machine() -> dict:
     """The devices of this process, JAX, Python and the CPU (model, AVX-512 or not)."""
     device = jax.devices()[0]
-    model, avx512 = cpu_model()
+    model, flags = fj.cpu_info()
     return {
         "devices": [str(d) for d in jax.devices()],
         "platform": device.platform,
@@ -47,7 +47,7 @@ def machine() -> dict:
         "python": platform.python_version(),
         "cpu": platform.processor() or platform.machine(),
         "cpu_model": model,
-        "avx512": avx512,
+        "avx512": "avx512f" in flags,
         "cpu_count": os.cpu_count(),
     }
 

@@ -45,17 +45,8 @@ SPREAD = 0.05  # gain sets: Table II's z plus normal noise of this size (seeded)
 
 
 def _cpu() -> dict:
-    model, flags = "", ""
-    try:
-        with open("/proc/cpuinfo") as f:
-            for line in f:
-                if line.startswith("model name") and not model:
-                    model = line.split(":", 1)[1].strip()
-                if line.startswith("flags") and not flags:
-                    flags = line
-    except OSError:
-        pass
-    return {"cpu_model": model, "avx512": " avx512f" in flags, "avx2": " avx2" in flags}
+    model, flags = fj.cpu_info()
+    return {"cpu_model": model, "avx512": "avx512f" in flags, "avx2": "avx2" in flags}
 
 
 def _time(fn, args, repeats):

@@ -73,10 +73,10 @@ def main(argv=None) -> int:
 
         import jax
 
-        from ..common import cpu_model
+        import flexjax as fj
 
-        model, avx512 = cpu_model()
-        machine = {"cpu_model": model, "avx512": avx512, "cores": os.cpu_count(),
+        model, flags = fj.cpu_info()
+        machine = {"cpu_model": model, "avx512": "avx512f" in flags, "cores": os.cpu_count(),
                    "jax": jax.__version__, "backend": jax.default_backend()}  # fmt: skip
         summary = {"command": f"python -m experiments.tune.budget --budget {args.budget} "
                    f"--seeds {args.seeds}", "budget": args.budget, "pocket_J": POCKET_J,
