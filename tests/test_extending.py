@@ -91,7 +91,8 @@ def test_toy_operator_is_differentiable():
         return fj.simulate(params, config, series=False).metrics.rmse
 
     S_p = jnp.asarray(float(_paper().gains.S_p))
-    ring, gl = (float(jax.grad(rmse)(S_p, f)) for f in ("ring_gl", "gl"))
+    grad = jax.jit(jax.grad(rmse), static_argnums=1)  # one program each, not two
+    ring, gl = (float(grad(S_p, f)) for f in ("ring_gl", "gl"))
     assert np.isfinite(ring) and ring != 0.0
     assert ring == pytest.approx(gl, rel=1e-6)  # tolerance: roundoff through 2,000 steps
 

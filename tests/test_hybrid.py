@@ -191,18 +191,27 @@ def test_paper_integration_reproduces_the_earlier_runs(surface):
             assert abs(value - expected) <= 1e-12 * max(size, 1e-300), (name, key, value)
 
 
-def _cost(base, config):
-    def J(x):
-        g = base.gains
-        g = g.replace(
-            S_p=g.S_p * jnp.exp(x[0]),
-            k_st=g.k_st * jnp.exp(x[1]),
-            L_contact=g.L_contact * jnp.exp(x[2]),
+def _cost(config):
+    """J (rmse + rmsv_V) of the paper preset with the ``gains`` given and S_p, k_st and
+    L_contact scaled by exp(x): the gains are an argument, not constants of the program,
+    so the three gain sets below share its three programs (J, its gradient and Jacobian)."""
+    base = fj.preset("paper")
+
+    def J(x, gains):
+        g = gains.replace(
+            S_p=gains.S_p * jnp.exp(x[0]),
+            k_st=gains.k_st * jnp.exp(x[1]),
+            L_contact=gains.L_contact * jnp.exp(x[2]),
         )
         m = fj.simulate(base.replace(gains=g), config, series=False).metrics
         return m.rmse + m.rmsv_V
 
     return J
+
+
+_GRADIENT_CONFIG = fj.Config(surface="pd_mu", fractional="soe")
+_J = _cost(_GRADIENT_CONFIG)
+_J_JIT, _GRAD_JIT, _JACFWD_JIT = jax.jit(_J), jax.jit(jax.grad(_J)), jax.jit(jax.jacfwd(_J))
 
 
 @pytest.mark.slow
@@ -212,15 +221,16 @@ def test_gradient_through_stick_slip_matches_central_differences(name, rtol):
     along runs that stick and slip, it equals central differences (relative step 1e-5, the
     mode sequence unchanged). Measured agreement: 7-8 digits on Table II, 6 on the resting
     set, 4 on the hunting one (11 stick-slip changes, each a kink of J at a nearby step)."""
-    config = fj.Config(surface="pd_mu", fractional="soe")
-    J = _cost(_gains(GAIN_SETS[name]), config)
+    gains = jax.tree.map(lambda v: np.asarray(v, np.float64), _gains(GAIN_SETS[name]).gains)
     x0 = jnp.zeros(3)
-    reverse = np.asarray(jax.jit(jax.grad(J))(x0))
-    forward = np.asarray(jax.jit(jax.jacfwd(J))(x0))
-    f = jax.jit(J)
+    reverse = np.asarray(_GRAD_JIT(x0, gains))
+    forward = np.asarray(_JACFWD_JIT(x0, gains))
     eps = 1e-5
     central = np.array(
-        [(f(x0.at[i].add(eps)) - f(x0.at[i].add(-eps))) / (2 * eps) for i in range(3)]
+        [
+            (_J_JIT(x0.at[i].add(eps), gains) - _J_JIT(x0.at[i].add(-eps), gains)) / (2 * eps)
+            for i in range(3)
+        ]
     )
     scale = np.max(np.abs(central))
     # the same derivative in two orders of summation (measured 1e-7 apart on the hunting set)

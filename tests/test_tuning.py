@@ -393,6 +393,14 @@ def test_a_later_run_loads_the_objectives_programs_and_gets_the_same_bits(smooth
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
 
 
+def test_a_population_is_split_in_parts_of_at_least_16_rows_one_per_core():
+    from tuning import _threads
+
+    assert _threads.parts_of(32, cores=2) == 2 and _threads.parts_of(24, cores=2) == 1
+    assert _threads.parts_of(48, cores=4) == 3 and _threads.parts_of(31, cores=2) == 1
+
+
+@pytest.mark.slow  # compiles widths 16 and 32 of its own (8.8 s on 2 cores)
 def test_a_wide_population_in_threads_is_the_one_call_bit_for_bit(smooth):
     """tuning/_threads.py: the rows of a population split over two threads give what one
     call of all the rows gives (each part by the same program at the part's width)."""
@@ -401,8 +409,6 @@ def test_a_wide_population_in_threads_is_the_one_call_bit_for_bit(smooth):
     objective, z0 = smooth
     rng = np.random.default_rng(0)
     Z = z0 + 0.05 * rng.standard_normal((32, z0.size))
-    assert _threads.parts_of(32, cores=2) == 2 and _threads.parts_of(24, cores=2) == 1
-    assert _threads.parts_of(48, cores=4) == 3 and _threads.parts_of(31, cores=2) == 1
     one = jax.device_get(objective.jitted.population(Z))
     values, aux = _threads.population(objective, Z, parts=2)
     np.testing.assert_array_equal(values, np.asarray(one[0]))
