@@ -22,7 +22,7 @@ import numpy as np
 
 from ..common import enable_x64
 from ..options import count
-from .machine import load_average, machine
+from .machine import compile_ahead, load_average, machine
 
 SMOOTH = {"friction_width": 0.5, "contact_width": 0.01}
 ROWS = (
@@ -72,15 +72,11 @@ def compiles(params, zeros) -> None:
             return fj.simulate(fj.pin_zeros(p, zeros), c, series=False).metrics.rmse
 
         for kind, program in (("primal", rmse), ("reverse mode", jax.grad(rmse))):
-            if kind == "primal" and fields.get("remat") is not None:
+            if kind == "primal" and {"remat", "remat_groups"} & set(fields):
                 continue  # the primal has no checkpoints either way
             c = config.primal() if kind == "primal" else config
-            start = time.perf_counter()
-            lowered = jax.jit(program, static_argnums=1).lower(params.gains.S_p, c)
-            traced = time.perf_counter() - start
-            start = time.perf_counter()
-            lowered.compile()
-            took = time.perf_counter() - start
+            _, traced, took = compile_ahead(jax.jit(program, static_argnums=1),
+                                            params.gains.S_p, c)  # fmt: skip
             print(f"| {kind}, {name} | {traced:.2f} | {took:.2f} |", flush=True)
 
 
@@ -104,10 +100,7 @@ def main(argv=None) -> int:
         program = jax.jit(
             lambda p, c=config: fj.simulate(fj.pin_zeros(p, zeros), c, series=False).metrics
         )
-        lowered = program.lower(params)
-        start = time.perf_counter()
-        compiled = lowered.compile()
-        took = time.perf_counter() - start
+        compiled, _, took = compile_ahead(program, params)
         best, median = timed(lambda c=compiled: c(params), args.repeats)
         print(f"| {name} | {took:.2f} | {best * 1e3:.2f} | {median * 1e3:.2f} |", flush=True)
     config = fj.Config(surface="pd_mu", fractional="soe")
