@@ -251,9 +251,9 @@ def substep(
         event if batch_axis is None else jax.lax.psum(event.astype(jnp.int32), batch_axis) > 0
     )
     # reverse mode recomputes the event work instead of storing its intermediates (the same
-    # values and gradients, bit for bit): one 10 s PD^mu gradient, medians of three on 2
-    # cores, 10.4 -> 8.9 s of compile, 11.2 -> 8.5 ms a run; forward mode and the primal
-    # are unchanged
+    # values; gradients to rounding, 6e-15 relative at most on the scheduled d = 48 one):
+    # one 10 s PD^mu gradient, medians of three on 2 cores, 10.4 -> 8.9 s of compile,
+    # 11.2 -> 8.5 ms a run; forward mode and the primal are unchanged
     located = jax.checkpoint(located, prevent_cse=False)
     return jax.lax.cond(anywhere, located, plain, None)
 
