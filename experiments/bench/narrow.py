@@ -4,7 +4,8 @@
 Each row is one 10 s run of the paper preset (float64, no series) as ``fj.simulate`` runs a
 concrete call: the configuration without checkpoints (``Config.primal()``), the known zeros
 pinned. Its program is lowered and compiled apart (the persistent cache off), then
-timed as the best and median of ``--repeats`` calls (``block_until_ready``). The rows
+timed as the best and median of ``--repeats`` calls (``block_until_ready``); its
+kernels per sample are those of the innermost ``while`` body (``hlo.step_body_stats``). The rows
 vary one thing each: the surface, the event ``lax.cond`` (the smoothed plant has none), the
 paper integration, the block size. Last, ``simulate_vmap`` at widths 1 and 16.
 
@@ -22,6 +23,7 @@ import numpy as np
 
 from ..common import enable_x64
 from ..options import count
+from .hlo import step_body_stats
 from .machine import compile_ahead, load_average, machine
 
 SMOOTH = {"friction_width": 0.5, "contact_width": 0.01}
@@ -94,22 +96,25 @@ def main(argv=None) -> int:
     params = fj.preset("paper")
     zeros = fj.known_zeros(params)
     print(machine(), "load average", load_average())
-    print("| configuration | compile [s] | run best [ms] | run median [ms] |\n|---|---|---|---|")
+    print("| configuration | compile [s] | kernels per sample | run best [ms] | run median [ms] |\n"
+          "|---|---|---|---|---|")  # fmt: skip
     for name, fields in ROWS:
         config = fj.Config(**fields).primal()
         program = jax.jit(
             lambda p, c=config: fj.simulate(fj.pin_zeros(p, zeros), c, series=False).metrics
         )
         compiled, _, took = compile_ahead(program, params)
+        kernels = step_body_stats(compiled.as_text()).get("kernels")
         best, median = timed(lambda c=compiled: c(params), args.repeats)
-        print(f"| {name} | {took:.2f} | {best * 1e3:.2f} | {median * 1e3:.2f} |", flush=True)
+        print(f"| {name} | {took:.2f} | {kernels} | {best * 1e3:.2f} | {median * 1e3:.2f} |",
+              flush=True)  # fmt: skip
     config = fj.Config(surface="pd_mu", fractional="soe")
     for width in (1, 16):
         batch = jax.tree.map(lambda x, n=width: np.repeat(np.asarray(x)[None], n, 0), params)
         best, median = timed(
             lambda b=batch: fj.simulate_vmap(b, config, series=False).metrics, args.repeats
         )
-        print(f"| simulate_vmap PD^mu SOE, width {width} | | {best * 1e3:.2f} | "
+        print(f"| simulate_vmap PD^mu SOE, width {width} | | | {best * 1e3:.2f} | "
               f"{median * 1e3:.2f} |")  # fmt: skip
     if args.compiles:
         compiles(params, zeros)
